@@ -1,0 +1,312 @@
+"""Quartz clocks mapping their own cycle count to global time and back, exactly.
+
+Model
+-----
+Global time is cut into segments of ``segment_ps`` (1 s by default). Inside segment k
+the crystal runs at a constant frequency
+
+    f_k = f_nominal * (1 + offset + temperature(T(t_mid)) + aging(t_mid) + wander_k)
+
+sampled at the segment's midpoint. f_k is held as an integer *rate*: cycles per
+picosecond times 2**64 (``RATE_SHIFT``), rounded to nearest once, when the segment is
+made. The clock's *phase* (cycles times 2**64) is then an exact integer at every
+picosecond: ``phase(t) = P_k + rate_k * (t - t_k)`` with ``P_{k+1} = P_k + rate_k * S``.
+Nothing is accumulated from rounded periods, so a day of cycles carries no drift of its
+own, and each conversion is one multiply and one shift of Python ints.
+
+* ``cycles_at(t)`` = floor(phase(t) / 2**64): the number of rising edges in (0, t].
+* ``time_of_cycle(n)`` = the first picosecond at which the count reaches n, i.e. edge n
+  rounded *up* to the picosecond. Hence ``cycles_at(time_of_cycle(n)) == n`` and
+  ``time_of_cycle(cycles_at(t)) <= t`` (the last edge at or before t).
+
+The initial phase (a fraction of a cycle at t = 0) is a parameter, so two boards'
+clocks need not start in step.
+
+``DerivedClock`` (a PLL multiplier or a peripheral divider) counts ``mul/div`` of its
+parent's phase, so CCLK = 12 MHz x 5 and PCLK = CCLK / 4 come from the one crystal.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Protocol
+
+import numpy as np
+
+from emulator.sim.errors import ClockRangeError
+from emulator.sim.time import PS_PER_S
+
+RATE_SHIFT = 64
+_ONE = 1 << RATE_SHIFT
+SECONDS_PER_YEAR = 365.25 * 86400.0
+
+
+class Clock(Protocol):
+    """What peripherals need of a clock."""
+
+    name: str
+    nominal_hz: Fraction
+
+    def cycles_at(self, t_ps: int) -> int: ...
+
+    def time_of_cycle(self, n: int) -> int: ...
+
+
+# --------------------------------------------------------------------------- temperature
+
+
+class TemperatureProfile:
+    """Temperature over simulated time: a constant, or piecewise linear through points.
+
+    ``points`` is a sequence of (t_s, celsius) with strictly increasing times; before the
+    first point and after the last the end values hold.
+    """
+
+    def __init__(self, points: Sequence[tuple[float, float]] | float) -> None:
+        if isinstance(points, (int, float)):
+            points = [(0.0, float(points))]
+        pts = [(float(t), float(c)) for t, c in points]
+        if not pts:
+            raise ValueError("a temperature profile needs at least one point")
+        for (t0, _), (t1, _) in zip(pts, pts[1:]):
+            if not t1 > t0:
+                raise ValueError(f"temperature profile times must increase: {t0!r} then {t1!r}")
+        self._t = np.array([p[0] for p in pts])
+        self._c = np.array([p[1] for p in pts])
+        self.points = pts
+
+    def at(self, t_s: float) -> float:
+        """Temperature in degrees Celsius at ``t_s`` seconds."""
+        return float(np.interp(t_s, self._t, self._c))
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        return float(self._c.min()), float(self._c.max())
+
+
+@dataclass(frozen=True)
+class CrystalCut:
+    """Frequency-temperature curve of a crystal, as relative frequency error.
+
+    ``kind``: ``"at-cut"`` (cubic: A1 dT + A2 dT^2 + A3 dT^3, dT from ``turnover_c``;
+    A1 = ``a1_per_deg_cut`` x ``cut_angle_error_deg``), ``"tuning-fork"`` (parabola
+    ``parabolic_coeff`` x dT^2, for 32.768 kHz crystals) or ``"none"``.
+    """
+
+    kind: str = "at-cut"
+    cut_angle_error_deg: float = 0.0
+    a1_per_deg_cut: float = -5.08e-6
+    a2: float = -0.45e-9
+    a3: float = 108.6e-12
+    parabolic_coeff: float = -0.034e-6
+    turnover_c: float = 25.0
+
+    def relative_error(self, celsius: float) -> float:
+        d = celsius - self.turnover_c
+        if self.kind == "at-cut":
+            a1 = self.a1_per_deg_cut * self.cut_angle_error_deg
+            return a1 * d + self.a2 * d * d + self.a3 * d * d * d
+        if self.kind == "tuning-fork":
+            return self.parabolic_coeff * d * d
+        if self.kind == "none":
+            return 0.0
+        raise ValueError(f"Not a valid crystal cut: {self.kind!r} (allowed: at-cut, tuning-fork, none)")
+
+
+# --------------------------------------------------------------------------- clocks
+
+
+class QuartzClock:
+    """A crystal oscillator: exact, piecewise-constant-frequency mapping of cycles to time."""
+
+    def __init__(
+        self,
+        name: str,
+        nominal_hz: int | Fraction,
+        *,
+        offset_ppm: float = 0.0,
+        cut: CrystalCut | None = None,
+        temperature: TemperatureProfile | None = None,
+        aging_ppm_per_year: float = 0.0,
+        wander_ppm_per_sqrt_s: float = 0.0,
+        rng: np.random.Generator | None = None,
+        initial_phase: Fraction | float = 0,
+        segment_ps: int = PS_PER_S,
+    ) -> None:
+        if not nominal_hz > 0:
+            raise ValueError(f"Not a valid clock frequency for {name}: {nominal_hz!r} Hz")
+        if not 0 <= initial_phase < 1:
+            raise ValueError(f"initial phase of {name} must be in [0, 1) cycles, not {initial_phase!r}")
+        if segment_ps <= 0:
+            raise ValueError(f"segment length must be positive, not {segment_ps!r} ps")
+        if wander_ppm_per_sqrt_s and rng is None:
+            raise ValueError(f"clock {name}: frequency wander needs a random stream")
+        self.name = name
+        self.nominal_hz = Fraction(nominal_hz)
+        self.offset_ppm = float(offset_ppm)
+        self.cut = cut or CrystalCut(kind="none")
+        self.temperature = temperature or TemperatureProfile(25.0)
+        self.aging_ppm_per_year = float(aging_ppm_per_year)
+        self.wander_ppm_per_sqrt_s = float(wander_ppm_per_sqrt_s)
+        self._rng = rng
+        self.segment_ps = int(segment_ps)
+        self._wander = 0.0
+        self._rel_error: list[float] = []  # relative frequency error per segment
+        self._rate: list[int] = []  # cycles per ps x 2**64 per segment
+        self._phase: list[int] = [int(Fraction(initial_phase) * _ONE)]  # phase at segment starts
+        # fast-path cache: the segment of the last query
+        self._k = 0
+
+    # ---- the frequency model
+
+    def relative_error_model(self, t_s: float) -> float:
+        """Deterministic part of the relative frequency error at ``t_s`` (no wander)."""
+        return (
+            self.offset_ppm * 1e-6
+            + self.cut.relative_error(self.temperature.at(t_s))
+            + self.aging_ppm_per_year * 1e-6 * t_s / SECONDS_PER_YEAR
+        )
+
+    def _extend(self) -> None:
+        k = len(self._rate)
+        t_mid_s = (k + 0.5) * self.segment_ps / PS_PER_S
+        rel = self.relative_error_model(t_mid_s)
+        if self.wander_ppm_per_sqrt_s:
+            assert self._rng is not None
+            step = self.wander_ppm_per_sqrt_s * 1e-6 * math.sqrt(self.segment_ps / PS_PER_S)
+            self._wander += float(self._rng.normal(0.0, step))
+            rel += self._wander
+        rate_exact = self.nominal_hz * (1 + Fraction(rel)) * _ONE / PS_PER_S
+        rate = (2 * rate_exact.numerator // rate_exact.denominator + 1) // 2
+        if not 0 < rate < _ONE:
+            raise ValueError(f"clock {self.name}: frequency out of range in segment {k}")
+        self._rel_error.append(rel)
+        self._rate.append(rate)
+        self._phase.append(self._phase[-1] + rate * self.segment_ps)
+
+    def relative_error_at(self, t_ps: int) -> float:
+        """Relative frequency error of the segment holding ``t_ps`` (as modelled, wander included)."""
+        k = t_ps // self.segment_ps
+        while len(self._rate) <= k:
+            self._extend()
+        return self._rel_error[k]
+
+    def frequency_hz_at(self, t_ps: int) -> Fraction:
+        """Exact frequency (as held) of the segment holding ``t_ps``."""
+        k = t_ps // self.segment_ps
+        while len(self._rate) <= k:
+            self._extend()
+        return Fraction(self._rate[k] * PS_PER_S, _ONE)
+
+    # ---- exact conversions
+
+    def phase_at(self, t_ps: int) -> int:
+        """Phase at ``t_ps``: cycles since t = 0 (plus the initial phase) times 2**64, exact."""
+        seg = self.segment_ps
+        k = t_ps // seg
+        rate = self._rate
+        if k >= len(rate):
+            if t_ps < 0:
+                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
+            while len(rate) <= k:
+                self._extend()
+        elif k < 0:
+            raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
+        return self._phase[k] + rate[k] * (t_ps - k * seg)
+
+    def time_of_phase(self, target: int) -> int:
+        """The first picosecond at which the phase reaches ``target`` (>= 0)."""
+        phase = self._phase
+        k = self._k
+        if not (phase[k] <= target < phase[k + 1] if k + 1 < len(phase) else False):
+            if target < 0:
+                raise ClockRangeError(f"clock {self.name}: negative phase {target}")
+            while phase[-1] <= target:
+                self._extend()
+            if target < phase[0]:
+                return 0
+            k = bisect.bisect_right(phase, target) - 1
+            self._k = k
+        delta = target - phase[k]
+        rate = self._rate[k]
+        return k * self.segment_ps + (-((-delta) // rate))
+
+    def cycles_at(self, t_ps: int) -> int:
+        """Number of clock edges in (0, t_ps]."""
+        return self.phase_at(t_ps) >> RATE_SHIFT
+
+    def time_of_cycle(self, n: int) -> int:
+        """Time of edge ``n``, rounded up to the picosecond (0 for n <= count at 0)."""
+        if n < 0:
+            raise ClockRangeError(f"clock {self.name}: negative cycle number {n}")
+        return self.time_of_phase(n << RATE_SHIFT)
+
+    def derive(self, name: str, mul: int = 1, div: int = 1) -> "DerivedClock":
+        """A clock at ``mul/div`` of this one (a PLL, a prescaler)."""
+        return DerivedClock(name, self, mul, div)
+
+    def cycles_between(self, t0_ps: int, t1_ps: int) -> int:
+        return self.cycles_at(t1_ps) - self.cycles_at(t0_ps)
+
+
+class DerivedClock:
+    """``mul/div`` times a parent clock's phase: PLL outputs and peripheral clocks.
+
+    Edge n of the derived clock is where the parent's phase reaches n * div / mul cycles,
+    so the derived clock drifts exactly with its crystal.
+    """
+
+    def __init__(self, name: str, parent: "QuartzClock | DerivedClock", mul: int, div: int) -> None:
+        if isinstance(mul, bool) or not isinstance(mul, int) or mul < 1:
+            raise ValueError(f"Not a valid multiplier for {name}: {mul!r}")
+        if isinstance(div, bool) or not isinstance(div, int) or div < 1:
+            raise ValueError(f"Not a valid divider for {name}: {div!r}")
+        self.name = name
+        self.parent = parent
+        # flatten chains onto the crystal
+        if isinstance(parent, DerivedClock):
+            self.crystal: QuartzClock = parent.crystal
+            ratio = parent.ratio * Fraction(mul, div)
+        else:
+            self.crystal = parent
+            ratio = Fraction(mul, div)
+        self.ratio = ratio
+        self._mul = ratio.numerator
+        self._div = ratio.denominator
+        self.nominal_hz = parent.nominal_hz * Fraction(mul, div)
+
+    def phase_at(self, t_ps: int) -> int:
+        return self.crystal.phase_at(t_ps) * self._mul // self._div
+
+    def cycles_at(self, t_ps: int) -> int:
+        return (self.crystal.phase_at(t_ps) * self._mul) // (self._div << RATE_SHIFT)
+
+    def time_of_cycle(self, n: int) -> int:
+        if n < 0:
+            raise ClockRangeError(f"clock {self.name}: negative cycle number {n}")
+        num = (n << RATE_SHIFT) * self._div
+        target = -((-num) // self._mul)
+        return self.crystal.time_of_phase(target)
+
+    def time_of_phase(self, target: int) -> int:
+        num = target * self._div
+        return self.crystal.time_of_phase(-((-num) // self._mul))
+
+    def relative_error_at(self, t_ps: int) -> float:
+        return self.crystal.relative_error_at(t_ps)
+
+    def derive(self, name: str, mul: int = 1, div: int = 1) -> "DerivedClock":
+        return DerivedClock(name, self, mul, div)
+
+
+def ideal_clock(name: str, hz: int | Fraction) -> QuartzClock:
+    """A perfect clock (no offset, no temperature, no wander), for tests and references."""
+    return QuartzClock(name, hz)
+
+
+ClockLike = QuartzClock | DerivedClock
+TemperatureFunction = Callable[[float], float]

@@ -1,0 +1,540 @@
+"""Asynchronous serial line: baud generators, transmitter, wire with faults, sampling receiver.
+
+Timing model (every instant an exact integer picosecond, from each side's own clock)
+--------------------------------------------------------------------------------
+* A baud generator emits *ticks* at 16x the bit rate. Tick n falls on the clock edge
+  ``ceil(n * cycles_per_tick)`` of its clock: exact for integer divisors (the 8051's timer-1
+  reload, a 16550's DL) and the mean rate of the LPC fractional divider
+  ``PCLK / (16 * DL * (1 + DIVADDVAL / MULVAL))``, with edges on PCLK cycles.
+* Transmitter: bit boundaries are every 16th tick. A byte written to an idle transmitter
+  starts on the next bit boundary at or after the write; queued bytes follow back to back.
+* Line level: bit j of a frame holds on (e_j, e_{j+1}]; between frames the line is high
+  (mark). A sample at exactly an edge sees the old level.
+* Receiver (16x oversampling): in hunt state it looks for a high-to-low change between two
+  consecutive ticks; the first tick strictly after the falling edge is the detection tick d.
+  Start, data and parity bits are decided by the majority of the samples at ticks
+  d + 16 j + 7, 8, 9; a start bit sampled high is a false start (back to hunting). The
+  first stop bit is checked at its middle sample (tick d + 16 j + 8), where the byte is
+  delivered with its framing, parity and break flags (mid-stop-bit, 9.5 bit times plus
+  the detection delay after the start edge for 8N1), and the receiver hunts again from
+  that tick. With this rule the error-free window for 8N1 back to back at the worst
+  phase is -4.375 % (receiver slow: (1 + 152) / 160) to +5.556 % (fast: 152 / 144). Framing, parity and break errors are never declared: they
+  come out of these samples when clocks disagree or bits are corrupted.
+
+Fast path: when the receiver was hunting on a high line before the start edge, no fault
+override touches the frame and each side stays inside one frequency segment, both sides'
+instants are affine in the bit number (up to one clock cycle and one picosecond of
+rounding each). Checking the first and last bit's outer samples with that margin then
+proves every sample lies inside its bit, and the byte is the transmitted byte: one
+event per byte. Anything else takes the sample-by-sample path, which is what the
+bit-level reference in the tests computes independently.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from emulator.hw.errors_uart import UartConfigError
+from emulator.sim.clock import ClockLike, DerivedClock, QuartzClock
+from emulator.sim.kernel import Kernel
+
+TICKS_PER_BIT = 16
+SAMPLE_TICKS = (7, 8, 9)
+STOP_SAMPLE = 8
+
+# receiver error flags (bit mask), named as in a 16550's line status register
+FE = 0x08  # framing error: stop bit sampled low
+PE = 0x04  # parity error
+BI = 0x10  # break: data, parity and stop all sampled low
+
+
+# --------------------------------------------------------------------------- configuration
+
+
+@dataclass(frozen=True)
+class FrameFormat:
+    """Character format: data bits (5..8), parity ('none', 'even', 'odd'), stop bits (1, 2)."""
+
+    data_bits: int = 8
+    parity: str = "none"
+    stop_bits: int = 1
+
+    def __post_init__(self) -> None:
+        if isinstance(self.data_bits, bool) or self.data_bits not in (5, 6, 7, 8):
+            raise UartConfigError(f"Not a valid number of data bits: {self.data_bits!r} (allowed: 5, 6, 7, 8)")
+        if self.parity not in ("none", "even", "odd"):
+            raise UartConfigError(f"Not a valid parity: {self.parity!r} (allowed: 'none', 'even', 'odd')")
+        if isinstance(self.stop_bits, bool) or self.stop_bits not in (1, 2):
+            raise UartConfigError(f"Not a valid number of stop bits: {self.stop_bits!r} (allowed: 1, 2)")
+
+    @property
+    def bits_per_frame(self) -> int:
+        return 1 + self.data_bits + (self.parity != "none") + self.stop_bits
+
+    def levels(self, byte: int) -> tuple[int, ...]:
+        """Line levels of the frame's bits, start bit first (0 = space, 1 = mark)."""
+        bits = [(byte >> i) & 1 for i in range(self.data_bits)]
+        out = [0, *bits]
+        if self.parity != "none":
+            ones = sum(bits)
+            out.append((ones & 1) if self.parity == "even" else (ones & 1) ^ 1)
+        out.extend([1] * self.stop_bits)
+        return tuple(out)
+
+
+class BaudGenerator:
+    """16x bit-rate ticks of one UART on one clock: tick n at clock edge ceil(n * cycles_per_tick)."""
+
+    def __init__(self, clock: ClockLike, cycles_per_tick: Fraction | int, name: str = "") -> None:
+        cpt = Fraction(cycles_per_tick)
+        if cpt < 1:
+            raise UartConfigError(f"baud generator {name!r}: fewer than one clock cycle per tick ({cpt})")
+        self.clock = clock
+        self.cycles_per_tick = cpt
+        self._num = cpt.numerator
+        self._den = cpt.denominator
+        self.name = name
+        crystal = clock.crystal if isinstance(clock, DerivedClock) else clock
+        self.crystal: QuartzClock = crystal
+        self.segment_ps = crystal.segment_ps
+        # a bound on one tick's length and on the rounding of an instant (ps), for the fast path
+        period_ps = 10**12 / float(clock.nominal_hz)
+        self.max_cycle_ps = int(2 * period_ps) + 2
+        self.max_tick_ps = int(2 * period_ps * float(cpt)) + 2
+
+    @property
+    def nominal_baud(self) -> Fraction:
+        """Bit rate at the clock's nominal frequency."""
+        return self.clock.nominal_hz / (TICKS_PER_BIT * self.cycles_per_tick)
+
+    def tick_time(self, n: int) -> int:
+        """Global time (ps) of tick n."""
+        return self.clock.time_of_cycle(-((-n * self._num) // self._den))
+
+    def tick_after(self, t_ps: int) -> int:
+        """Index of the first tick strictly after t_ps."""
+        return self.clock.cycles_at(t_ps) * self._den // self._num + 1
+
+    def tick_at_or_after(self, t_ps: int) -> int:
+        return self.tick_after(t_ps - 1) if t_ps > 0 else 0
+
+    def bit_time_ps(self) -> Fraction:
+        """Nominal bit time in ps (for reports)."""
+        return Fraction(10**12) / self.nominal_baud
+
+
+def lpc_baud(pclk: ClockLike, dl: int, divaddval: int = 0, mulval: int = 1, name: str = "") -> BaudGenerator:
+    """LPC2148/LPC23xx UART divisor: baud = PCLK / (16 * DL * (1 + DIVADDVAL / MULVAL))."""
+    for label, v in (("DL", dl), ("DIVADDVAL", divaddval), ("MULVAL", mulval)):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise UartConfigError(f"{name}: {label} must be an integer, not {v!r}")
+    if not 1 <= dl <= 0xFFFF:
+        raise UartConfigError(f"{name}: DL {dl!r} out of range (1..65535)")
+    if not 1 <= mulval <= 15:
+        raise UartConfigError(f"{name}: MULVAL {mulval!r} out of range (1..15)")
+    if not 0 <= divaddval < mulval:
+        raise UartConfigError(f"{name}: DIVADDVAL {divaddval!r} must be in 0..MULVAL-1 ({mulval - 1})")
+    return BaudGenerator(pclk, Fraction(dl * (mulval + divaddval), mulval), name)
+
+
+def i8051_mode1_baud(osc: ClockLike, th1: int, smod: int = 1, name: str = "") -> BaudGenerator:
+    """8051 UART mode 1 on timer 1 in auto-reload mode 2 (12 clocks per machine cycle).
+
+    Timer 1 overflows every (256 - TH1) machine cycles; the bit rate is the overflow rate
+    divided by 32 / 2**SMOD, and the receiver samples 16 times per bit:
+    baud = 2**SMOD / 32 * f_osc / (12 * (256 - TH1)).
+    """
+    if isinstance(th1, bool) or not isinstance(th1, int) or not 0 <= th1 <= 255:
+        raise UartConfigError(f"{name}: TH1 {th1!r} out of range (0..255)")
+    if smod not in (0, 1):
+        raise UartConfigError(f"{name}: SMOD {smod!r} must be 0 or 1")
+    overflow_cycles = 12 * (256 - th1)
+    return BaudGenerator(osc, Fraction(overflow_cycles * 2, 2**smod), name)
+
+
+# --------------------------------------------------------------------------- the line
+
+
+class Frame:
+    """One character on the wire: start tick of its transmitter and the line levels sent."""
+
+    __slots__ = ("baud", "n0", "levels", "start_ps", "end_ps", "_edges", "byte", "clean_before")
+
+    def __init__(self, baud: BaudGenerator, n0: int, levels: tuple[int, ...], byte: int) -> None:
+        self.baud = baud
+        self.n0 = n0
+        self.levels = levels
+        self.byte = byte
+        self.start_ps = baud.tick_time(n0)
+        self.end_ps = baud.tick_time(n0 + TICKS_PER_BIT * len(levels))
+        self._edges: list[int] | None = None
+        self.clean_before = True  # the line is high just before start_ps
+
+    def edges(self) -> list[int]:
+        """Bit boundaries e_0..e_N (N = number of bits), ps."""
+        if self._edges is None:
+            b = self.baud
+            n0 = self.n0
+            self._edges = [b.tick_time(n0 + TICKS_PER_BIT * j) for j in range(len(self.levels) + 1)]
+        return self._edges
+
+    def level_at(self, t_ps: int) -> int:
+        """Level at t, for start_ps < t <= end_ps."""
+        j = bisect.bisect_left(self.edges(), t_ps) - 1
+        return self.levels[j]
+
+
+class Wire:
+    """One direction of a serial cable: frames from one transmitter to one receiver.
+
+    Faults: ``bit_error_rate`` flips each bit of each frame independently (start, data,
+    parity and stop bits alike); ``drop_rate`` loses whole characters; ``overrides`` are
+    intervals during which the line is forced high (cable unplugged: an RS-232 receiver
+    reads an open input as mark) or low (stuck, a break). Bursts are intervals with their
+    own bit error rate. All randomness comes from the wire's own stream.
+    """
+
+    def __init__(self, name: str, rng: np.random.Generator | None = None) -> None:
+        self.name = name
+        self._rng = rng
+        self.bit_error_rate = 0.0
+        self.drop_rate = 0.0
+        self.bursts: list[tuple[int, int, float]] = []  # (start_ps, end_ps, ber)
+        self.overrides: list[tuple[int, int, int]] = []  # (start_ps, end_ps, level)
+        self.frames: deque[Frame] = deque()
+        self.receiver: UartReceiver | None = None
+        self.listeners: list[Callable[[Frame], None]] = []
+        self.frames_sent = 0
+        self.frames_dropped = 0
+        self.bits_flipped = 0
+        self.frames_corrupted = 0
+        self._last_end = -1
+        self._last_level = 1
+
+    def set_faults(
+        self,
+        *,
+        bit_error_rate: float = 0.0,
+        drop_rate: float = 0.0,
+        bursts: list[tuple[int, int, float]] | None = None,
+        overrides: list[tuple[int, int, int]] | None = None,
+    ) -> None:
+        if (bit_error_rate or drop_rate or bursts) and self._rng is None:
+            raise UartConfigError(f"wire {self.name}: random faults need a random stream")
+        self.bit_error_rate = float(bit_error_rate)
+        self.drop_rate = float(drop_rate)
+        self.bursts = sorted(bursts or [])
+        self.overrides = sorted(overrides or [])
+
+    def force_level(self, start_ps: int, end_ps: int, level: int) -> None:
+        """Force the line to ``level`` on (start_ps, end_ps]: 1 = cable unplugged (an open
+        RS-232 input reads mark), 0 = stuck at space (a break). Must be set before start_ps."""
+        if end_ps <= start_ps:
+            raise UartConfigError(f"wire {self.name}: override ends ({end_ps} ps) before it starts ({start_ps} ps)")
+        self.overrides.append((start_ps, end_ps, level))
+        self.overrides.sort()
+        if self.receiver is not None:
+            self.receiver.on_line_change()
+
+    def _ber_at(self, t_ps: int) -> float:
+        ber = self.bit_error_rate
+        for s, e, b in self.bursts:
+            if s <= t_ps < e:
+                ber = max(ber, b)
+        return ber
+
+    def carry(self, frame: Frame) -> None:
+        """Put a transmitted frame on the line (called at the moment it is committed)."""
+        self.frames_sent += 1
+        rng = self._rng
+        if rng is not None:
+            if self.drop_rate and rng.random() < self.drop_rate:
+                self.frames_dropped += 1
+                return
+            ber = self._ber_at(frame.start_ps) if self.bursts else self.bit_error_rate
+            if ber:
+                flips = rng.random(len(frame.levels)) < ber
+                if flips.any():
+                    frame.levels = tuple(lv ^ int(f) for lv, f in zip(frame.levels, flips))
+                    self.bits_flipped += int(flips.sum())
+                    self.frames_corrupted += 1
+        frame.clean_before = not (self._last_end == frame.start_ps and self._last_level == 0)
+        self._last_end = frame.end_ps
+        self._last_level = frame.levels[-1]
+        self.frames.append(frame)
+        for listener in self.listeners:
+            listener(frame)
+        if self.receiver is not None:
+            self.receiver.on_frame(frame)
+
+    def prune_before(self, t_ps: int) -> None:
+        """Forget frames that ended at or before t (the receiver has passed them)."""
+        frames = self.frames
+        while frames and frames[0].end_ps <= t_ps:
+            frames.popleft()
+
+    def override_touches(self, t0: int, t1: int) -> bool:
+        for s, e, _ in self.overrides:
+            if s <= t1 and e >= t0:
+                return True
+        return False
+
+    def level(self, t_ps: int) -> int:
+        """Line level at t (what a sample at t sees)."""
+        for s, e, lv in self.overrides:
+            if s < t_ps <= e:
+                return lv
+        for fr in self.frames:
+            if fr.start_ps < t_ps <= fr.end_ps:
+                return fr.level_at(t_ps)
+            if fr.start_ps >= t_ps:
+                break
+        return 1
+
+    def next_falling_edge_after(self, t0: int) -> int | None:
+        """First time c > t0 at which the level changes from 1 to 0 (None: none known yet)."""
+        candidates: list[int] = []
+        for fr in self.frames:
+            if fr.end_ps <= t0:
+                continue
+            for e in fr.edges():
+                if e > t0:
+                    candidates.append(e)
+            if len(candidates) > 64:
+                break
+        for s, e, _ in self.overrides:
+            if s > t0:
+                candidates.append(s)
+            if e > t0:
+                candidates.append(e)
+        for c in sorted(set(candidates)):
+            if self.level(c) == 1 and self.level(c + 1) == 0:
+                return c
+        return None
+
+
+# --------------------------------------------------------------------------- transmitter
+
+
+class UartTransmitter:
+    """Shift register plus FIFO: bytes go out back to back on the transmitter's bit clock."""
+
+    def __init__(self, kernel: Kernel, baud: BaudGenerator, fmt: FrameFormat, wire: Wire, name: str = "") -> None:
+        self.kernel = kernel
+        self.baud = baud
+        self.fmt = fmt
+        self.wire = wire
+        self.name = name
+        self._ticks_per_frame = TICKS_PER_BIT * fmt.bits_per_frame
+        self._next_free_tick = 0  # first tick at which a new frame may start
+        self.bytes_sent = 0
+        self.last_end_ps = 0
+
+    def write(self, byte: int) -> int:
+        """Queue one byte at the current time; returns the start time (ps) of its frame."""
+        if not 0 <= byte <= 0xFF:
+            raise UartConfigError(f"UART {self.name}: not a byte: {byte!r}")
+        now = self.kernel.now
+        n = self.baud.tick_at_or_after(now)
+        n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT  # next bit boundary
+        if n < self._next_free_tick:
+            n = self._next_free_tick
+        self._next_free_tick = n + self._ticks_per_frame
+        frame = Frame(self.baud, n, self.fmt.levels(byte), byte)
+        self.bytes_sent += 1
+        self.last_end_ps = frame.end_ps
+        self.wire.carry(frame)
+        return frame.start_ps
+
+    def write_bytes(self, data: bytes) -> int:
+        """Queue several bytes; returns the time (ps) at which the last stop bit ends."""
+        for b in data:
+            self.write(b)
+        return self.last_end_ps
+
+    def idle_at(self) -> int:
+        """Time (ps) at which everything queued so far has been sent."""
+        return self.last_end_ps
+
+    def busy(self) -> bool:
+        return self.last_end_ps > self.kernel.now
+
+
+# --------------------------------------------------------------------------- receiver
+
+
+ByteSink = Callable[[int, int, int], None]  # (time_ps, byte, error flags)
+
+
+class UartReceiver:
+    """16x oversampling receiver on its own clock (see the module docstring for the rule)."""
+
+    def __init__(self, kernel: Kernel, baud: BaudGenerator, fmt: FrameFormat, wire: Wire, sink: ByteSink, name: str = "") -> None:
+        self.kernel = kernel
+        self.baud = baud
+        self.fmt = fmt
+        self.wire = wire
+        self.sink = sink
+        self.name = name
+        wire.receiver = self
+        self._nbits = fmt.bits_per_frame
+        self._first_stop = fmt.bits_per_frame - fmt.stop_bits
+        self._last_tick = -1  # receiver samples ticks > _last_tick when hunting (-1: from power-on)
+        self._pending = None
+        self._prev_clean: Frame | None = None
+        self.enabled = True
+        self.bytes_received = 0
+        self.framing_errors = 0
+        self.parity_errors = 0
+        self.breaks = 0
+        self.false_starts = 0
+        self.fast_path = 0
+        self.slow_path = 0
+        self.last_start_tick = 0
+
+    # ---- arming
+
+    def on_frame(self, frame: Frame) -> None:
+        if self._pending is None:
+            self._arm()
+
+    def on_line_change(self) -> None:
+        """A forced level was added to the wire (it lies in the future)."""
+        if self._pending is None:
+            self._arm()
+
+    def _arm(self) -> None:
+        baud = self.baud
+        wire = self.wire
+        hunt_time = baud.tick_time(self._last_tick) if self._last_tick >= 0 else -1
+        prev = self._prev_clean
+        nxt: Frame | None = None
+        spanning = False
+        for fr in wire.frames:
+            if fr.start_ps >= hunt_time:
+                nxt = fr
+                break
+            if fr.end_ps > hunt_time and fr is not prev:
+                spanning = True
+        # Fast path: the line is high from the hunt tick to the next frame's start edge.
+        # That holds when no frame spans the hunt tick, or the one that does is the frame
+        # just decoded cleanly, whose remaining (stop) bits are all high.
+        if (
+            nxt is not None
+            and not spanning
+            and nxt.clean_before
+            and nxt.levels[0] == 0
+            and not wire.overrides
+            and nxt.start_ps > hunt_time
+        ):
+            if self._try_fast(nxt):
+                return
+        self._prev_clean = None
+        edge = wire.next_falling_edge_after(hunt_time)
+        if edge is None:
+            return
+        d = baud.tick_after(edge)
+        self._pending = self.kernel.schedule(baud.tick_time(d + SAMPLE_TICKS[-1]), self._slow_start, d)
+
+    def _try_fast(self, fr: Frame) -> bool:
+        baud = self.baud
+        tx = fr.baud
+        e0 = fr.start_ps
+        d = baud.tick_after(e0)
+        fs = self._first_stop
+        t = baud.tick_time
+        stop_tick = d + TICKS_PER_BIT * fs + STOP_SAMPLE
+        stop_time = t(stop_tick)
+        # both sides inside one frequency segment over the whole frame
+        if (e0 // baud.segment_ps != stop_time // baud.segment_ps) or (e0 // tx.segment_ps != stop_time // tx.segment_ps):
+            return False
+        te = tx.tick_time
+        n0 = fr.n0
+        e_fs = te(n0 + TICKS_PER_BIT * fs)
+        w = baud.max_cycle_ps + tx.max_cycle_ps
+        # Every bit's 7th sample after its leading edge and 9th before its trailing edge,
+        # with the rounding margin w: checked at the first and last bit, it holds for every
+        # bit in between (instants affine in the bit number inside one segment).
+        if min(t(d + 7) - e0, t(d + TICKS_PER_BIT * fs + 7) - e_fs) - w <= 0:
+            return False
+        if max(t(d + 9) - te(n0 + TICKS_PER_BIT), t(d + TICKS_PER_BIT * (fs - 1) + 9) - e_fs) + w >= 0:
+            return False
+        if stop_time + w >= te(n0 + TICKS_PER_BIT * (fs + 1)):
+            return False
+        value, flags = self._decode(fr.levels)
+        self.fast_path += 1
+        clean = fr if all(fr.levels[fs:]) else None
+        self._pending = self.kernel.schedule(stop_time, self._deliver, stop_tick, value, flags, d, clean)
+        return True
+
+    def _decode(self, levels: tuple[int, ...] | list[int]) -> tuple[int, int]:
+        fmt = self.fmt
+        nd = fmt.data_bits
+        value = 0
+        for i in range(nd):
+            value |= levels[1 + i] << i
+        flags = 0
+        idx = 1 + nd
+        if fmt.parity != "none":
+            ones = sum(levels[1 : 1 + nd]) + levels[idx]
+            if (ones & 1) != (0 if fmt.parity == "even" else 1):
+                flags |= PE
+            idx += 1
+        if levels[idx] == 0:  # first stop bit (the 16550 checks only the first)
+            flags |= FE
+            if not any(levels[: idx + 1]):
+                flags |= BI
+        return value, flags
+
+    # ---- delivery
+
+    def _deliver(self, stop_tick: int, value: int, flags: int, start_tick: int, clean: Frame | None) -> None:
+        self._pending = None
+        self._last_tick = stop_tick
+        self._prev_clean = clean
+        self.last_start_tick = start_tick
+        self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
+        if self.enabled:
+            self.bytes_received += 1
+            if flags & FE:
+                self.framing_errors += 1
+            if flags & PE:
+                self.parity_errors += 1
+            if flags & BI:
+                self.breaks += 1
+            self.sink(self.kernel.now, value, flags)
+        self._arm()
+
+    def _majority(self, tick: int) -> int:
+        level = self.wire.level
+        t = self.baud.tick_time
+        votes = level(t(tick + 7)) + level(t(tick + 8)) + level(t(tick + 9))
+        return 1 if votes >= 2 else 0
+
+    def _slow_start(self, d: int) -> None:
+        """Start bit of the frame detected at tick d, decided at its 9th sample."""
+        self._pending = None
+        self.slow_path += 1
+        if self._majority(d) == 1:
+            # false start: hunt again from here
+            self.false_starts += 1
+            self._last_tick = d + SAMPLE_TICKS[-1]
+            self._arm()
+            return
+        stop_tick = d + TICKS_PER_BIT * self._first_stop + STOP_SAMPLE
+        self._pending = self.kernel.schedule(self.baud.tick_time(stop_tick), self._slow_finish, d)
+
+    def _slow_finish(self, d: int) -> None:
+        """Decide the rest of the frame whose start was detected at tick d, sample by sample."""
+        fs = self._first_stop
+        levels = [0] + [self._majority(d + TICKS_PER_BIT * j) for j in range(1, fs)]
+        stop_tick = d + TICKS_PER_BIT * fs + STOP_SAMPLE
+        levels.append(self.wire.level(self.baud.tick_time(stop_tick)))
+        value, flags = self._decode(levels)
+        self._deliver(stop_tick, value, flags, d, None)

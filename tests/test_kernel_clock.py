@@ -179,8 +179,9 @@ def test_pll_and_divider_follow_the_crystal():
     cclk = xtal.derive("cclk", mul=5)
     pclk = cclk.derive("pclk", div=4)
     t = simtime.seconds(10)
-    assert cclk.cycles_at(t) == (xtal.phase_at(t) * 5) >> 64
-    assert pclk.cycles_at(t) == (xtal.phase_at(t) * 5 // 4) >> 64
+    assert cclk.cycles_at(t) == (xtal.phase_at(t) * 5) // xtal.unit
+    assert pclk.cycles_at(t) == (xtal.phase_at(t) * 5 // 4) // xtal.unit
+    assert abs(cclk.cycles_at(t) - 60_000_000 * 10 * (1 - 20e-6)) <= 1
     for n in (1, 7, 123_456_789):
         assert cclk.cycles_at(cclk.time_of_cycle(n)) == n
         assert cclk.cycles_at(cclk.time_of_cycle(n) - 1) == n - 1

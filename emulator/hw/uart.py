@@ -107,6 +107,17 @@ class BaudGenerator:
         period_ps = 10**12 / float(clock.nominal_hz)
         self.max_cycle_ps = int(2 * period_ps) + 2
         self.max_tick_ps = int(2 * period_ps * float(cpt)) + 2
+        self._period_segment = -1
+        self._period = 0.0
+
+    def tick_period_ps(self, t_ps: int) -> float:
+        """Tick period (ps, float) in the frequency segment holding t_ps: for margin checks."""
+        k = t_ps // self.segment_ps
+        if k != self._period_segment:
+            rel = self.crystal.relative_error_at(t_ps)
+            self._period = float(self.cycles_per_tick) * 1e12 / (float(self.clock.nominal_hz) * (1.0 + rel))
+            self._period_segment = k
+        return self._period
 
     @property
     def nominal_baud(self) -> Fraction:
@@ -166,13 +177,15 @@ class Frame:
 
     __slots__ = ("baud", "n0", "levels", "start_ps", "end_ps", "_edges", "byte", "clean_before")
 
-    def __init__(self, baud: BaudGenerator, n0: int, levels: tuple[int, ...], byte: int) -> None:
+    def __init__(
+        self, baud: BaudGenerator, n0: int, levels: tuple[int, ...], byte: int, start_ps: int, end_ps: int
+    ) -> None:
         self.baud = baud
         self.n0 = n0
         self.levels = levels
         self.byte = byte
-        self.start_ps = baud.tick_time(n0)
-        self.end_ps = baud.tick_time(n0 + TICKS_PER_BIT * len(levels))
+        self.start_ps = start_ps  # = baud.tick_time(n0)
+        self.end_ps = end_ps  # = baud.tick_time(n0 + 16 * len(levels))
         self._edges: list[int] | None = None
         self.clean_before = True  # the line is high just before start_ps
 
@@ -332,6 +345,7 @@ class UartTransmitter:
         self.wire = wire
         self.name = name
         self._ticks_per_frame = TICKS_PER_BIT * fmt.bits_per_frame
+        self._levels = [fmt.levels(b) for b in range(256)]
         self._next_free_tick = 0  # first tick at which a new frame may start
         self.bytes_sent = 0
         self.last_end_ps = 0
@@ -341,16 +355,24 @@ class UartTransmitter:
         if not 0 <= byte <= 0xFF:
             raise UartConfigError(f"UART {self.name}: not a byte: {byte!r}")
         now = self.kernel.now
-        n = self.baud.tick_at_or_after(now)
-        n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT  # next bit boundary
-        if n < self._next_free_tick:
+        if now < self.last_end_ps:
+            # busy: the frame follows the previous one back to back
             n = self._next_free_tick
-        self._next_free_tick = n + self._ticks_per_frame
-        frame = Frame(self.baud, n, self.fmt.levels(byte), byte)
+            start = self.last_end_ps
+        else:
+            n = self.baud.tick_at_or_after(now)
+            n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT  # next bit boundary
+            if n < self._next_free_tick:
+                n = self._next_free_tick
+            start = self.baud.tick_time(n)
+        end_tick = n + self._ticks_per_frame
+        end = self.baud.tick_time(end_tick)
+        self._next_free_tick = end_tick
+        frame = Frame(self.baud, n, self._levels[byte], byte, start, end)
         self.bytes_sent += 1
-        self.last_end_ps = frame.end_ps
+        self.last_end_ps = end
         self.wire.carry(frame)
-        return frame.start_ps
+        return start
 
     def write_bytes(self, data: bytes) -> int:
         """Queue several bytes; returns the time (ps) at which the last stop bit ends."""
@@ -435,10 +457,10 @@ class UartReceiver:
         ):
             if self._try_fast(nxt):
                 return
-        self._prev_clean = None
         edge = wire.next_falling_edge_after(hunt_time)
         if edge is None:
-            return
+            return  # nothing on the line yet; the next frame or forced level re-arms
+        self._prev_clean = None
         d = baud.tick_after(edge)
         self._pending = self.kernel.schedule(baud.tick_time(d + SAMPLE_TICKS[-1]), self._slow_start, d)
 
@@ -448,24 +470,30 @@ class UartReceiver:
         e0 = fr.start_ps
         d = baud.tick_after(e0)
         fs = self._first_stop
-        t = baud.tick_time
         stop_tick = d + TICKS_PER_BIT * fs + STOP_SAMPLE
-        stop_time = t(stop_tick)
+        stop_time = baud.tick_time(stop_tick)
         # both sides inside one frequency segment over the whole frame
         if (e0 // baud.segment_ps != stop_time // baud.segment_ps) or (e0 // tx.segment_ps != stop_time // tx.segment_ps):
             return False
-        te = tx.tick_time
-        n0 = fr.n0
-        e_fs = te(n0 + TICKS_PER_BIT * fs)
-        w = baud.max_cycle_ps + tx.max_cycle_ps
-        # Every bit's 7th sample after its leading edge and 9th before its trailing edge,
-        # with the rounding margin w: checked at the first and last bit, it holds for every
-        # bit in between (instants affine in the bit number inside one segment).
-        if min(t(d + 7) - e0, t(d + TICKS_PER_BIT * fs + 7) - e_fs) - w <= 0:
+        # Inside one segment every tick instant is affine in the tick number (slope p, the
+        # segment's tick period) up to one cycle of its clock plus one picosecond of
+        # rounding. Anchored on the exact stop sample (receiver) and start edge
+        # (transmitter), the affine estimates below are off by less than w in all. The
+        # sample-minus-edge distances are then affine in the bit number j, so checking
+        # them with margin w at the first and last bit proves them for every bit between.
+        p_rx = baud.tick_period_ps(e0)
+        p_tx = tx.tick_period_ps(e0)
+        td = stop_time - (TICKS_PER_BIT * fs + STOP_SAMPLE) * p_rx
+        w = baud.max_cycle_ps + tx.max_cycle_ps + 4
+        bit_tx = TICKS_PER_BIT * p_tx
+        # sample 7 after the leading edge of bit 0 and of the stop bit
+        if td + 7 * p_rx - e0 <= w or td + (TICKS_PER_BIT * fs + 7) * p_rx - (e0 + fs * bit_tx) <= w:
             return False
-        if max(t(d + 9) - te(n0 + TICKS_PER_BIT), t(d + TICKS_PER_BIT * (fs - 1) + 9) - e_fs) + w >= 0:
+        # sample 9 before the trailing edge of bit 0 and of the last bit before the stop bit
+        if (e0 + bit_tx) - (td + 9 * p_rx) <= w or (e0 + fs * bit_tx) - (td + (TICKS_PER_BIT * (fs - 1) + 9) * p_rx) <= w:
             return False
-        if stop_time + w >= te(n0 + TICKS_PER_BIT * (fs + 1)):
+        # the stop bit's middle sample before its trailing edge
+        if (e0 + (fs + 1) * bit_tx) - stop_time <= w:
             return False
         value, flags = self._decode(fr.levels)
         self.fast_path += 1

@@ -7,14 +7,16 @@ the crystal runs at a constant frequency
 
     f_k = f_nominal * (1 + offset + temperature(T(t_mid)) + aging(t_mid) + wander_k)
 
-sampled at the segment's midpoint. f_k is held as an integer *rate*: cycles per
-picosecond times 2**64 (``RATE_SHIFT``), rounded to nearest once, when the segment is
-made. The clock's *phase* (cycles times 2**64) is then an exact integer at every
-picosecond: ``phase(t) = P_k + rate_k * (t - t_k)`` with ``P_{k+1} = P_k + rate_k * S``.
-Nothing is accumulated from rounded periods, so a day of cycles carries no drift of its
-own, and each conversion is one multiply and one shift of Python ints.
+sampled at the segment's midpoint. The relative error is rounded once, to 1e-18, when
+the segment is made; f_k is then an exact rational and the clock's *phase*, counted in
+units of 1/UNIT of a cycle (UNIT = 10**30 x the denominator of f_nominal), is an exact
+integer at every picosecond: ``phase(t) = P_k + rate_k * (t - t_k)`` with
+``rate_k = UNIT * f_k / 10**12`` an integer and ``P_{k+1} = P_k + rate_k * S``. Nothing
+is accumulated from rounded periods, so a day of an ideal 11.0592 MHz crystal ends on
+exactly its 955,514,880,000th edge, and each conversion is one multiply and one integer
+division of Python ints.
 
-* ``cycles_at(t)`` = floor(phase(t) / 2**64): the number of rising edges in (0, t].
+* ``cycles_at(t)`` = floor(phase(t) / UNIT): the number of rising edges in (0, t].
 * ``time_of_cycle(n)`` = the first picosecond at which the count reaches n, i.e. edge n
   rounded *up* to the picosecond. Hence ``cycles_at(time_of_cycle(n)) == n`` and
   ``time_of_cycle(cycles_at(t)) <= t`` (the last edge at or before t).
@@ -40,8 +42,7 @@ import numpy as np
 from emulator.sim.errors import ClockRangeError
 from emulator.sim.time import PS_PER_S
 
-RATE_SHIFT = 64
-_ONE = 1 << RATE_SHIFT
+REL_RESOLUTION = 10**18  # relative frequency error held in units of 1e-18
 SECONDS_PER_YEAR = 365.25 * 86400.0
 
 
@@ -155,9 +156,10 @@ class QuartzClock:
         self._rng = rng
         self.segment_ps = int(segment_ps)
         self._wander = 0.0
+        self.unit = self.nominal_hz.denominator * REL_RESOLUTION * PS_PER_S  # phase units per cycle
         self._rel_error: list[float] = []  # relative frequency error per segment
-        self._rate: list[int] = []  # cycles per ps x 2**64 per segment
-        self._phase: list[int] = [int(Fraction(initial_phase) * _ONE)]  # phase at segment starts
+        self._rate: list[int] = []  # phase units per ps, per segment
+        self._phase: list[int] = [int(Fraction(initial_phase) * self.unit)]  # phase at segment starts
         # fast-path cache: the segment of the last query
         self._k = 0
 
@@ -180,10 +182,12 @@ class QuartzClock:
             step = self.wander_ppm_per_sqrt_s * 1e-6 * math.sqrt(self.segment_ps / PS_PER_S)
             self._wander += float(self._rng.normal(0.0, step))
             rel += self._wander
-        rate_exact = self.nominal_hz * (1 + Fraction(rel)) * _ONE / PS_PER_S
-        rate = (2 * rate_exact.numerator // rate_exact.denominator + 1) // 2
-        if not 0 < rate < _ONE:
-            raise ValueError(f"clock {self.name}: frequency out of range in segment {k}")
+        r = round(rel * REL_RESOLUTION)
+        if not -REL_RESOLUTION < r < REL_RESOLUTION:
+            raise ValueError(f"clock {self.name}: frequency error {rel!r} out of range in segment {k}")
+        rate = self.nominal_hz.numerator * (REL_RESOLUTION + r)
+        if rate >= self.unit:
+            raise ValueError(f"clock {self.name}: more than one cycle per picosecond in segment {k}")
         self._rel_error.append(rel)
         self._rate.append(rate)
         self._phase.append(self._phase[-1] + rate * self.segment_ps)
@@ -200,12 +204,12 @@ class QuartzClock:
         k = t_ps // self.segment_ps
         while len(self._rate) <= k:
             self._extend()
-        return Fraction(self._rate[k] * PS_PER_S, _ONE)
+        return Fraction(self._rate[k] * PS_PER_S, self.unit)
 
     # ---- exact conversions
 
     def phase_at(self, t_ps: int) -> int:
-        """Phase at ``t_ps``: cycles since t = 0 (plus the initial phase) times 2**64, exact."""
+        """Phase at ``t_ps``: cycles since t = 0 (plus the initial phase) times ``unit``, exact."""
         seg = self.segment_ps
         k = t_ps // seg
         rate = self._rate
@@ -237,13 +241,13 @@ class QuartzClock:
 
     def cycles_at(self, t_ps: int) -> int:
         """Number of clock edges in (0, t_ps]."""
-        return self.phase_at(t_ps) >> RATE_SHIFT
+        return self.phase_at(t_ps) // self.unit
 
     def time_of_cycle(self, n: int) -> int:
         """Time of edge ``n``, rounded up to the picosecond (0 for n <= count at 0)."""
         if n < 0:
             raise ClockRangeError(f"clock {self.name}: negative cycle number {n}")
-        return self.time_of_phase(n << RATE_SHIFT)
+        return self.time_of_phase(n * self.unit)
 
     def derive(self, name: str, mul: int = 1, div: int = 1) -> "DerivedClock":
         """A clock at ``mul/div`` of this one (a PLL, a prescaler)."""
@@ -283,12 +287,12 @@ class DerivedClock:
         return self.crystal.phase_at(t_ps) * self._mul // self._div
 
     def cycles_at(self, t_ps: int) -> int:
-        return (self.crystal.phase_at(t_ps) * self._mul) // (self._div << RATE_SHIFT)
+        return (self.crystal.phase_at(t_ps) * self._mul) // (self._div * self.crystal.unit)
 
     def time_of_cycle(self, n: int) -> int:
         if n < 0:
             raise ClockRangeError(f"clock {self.name}: negative cycle number {n}")
-        num = (n << RATE_SHIFT) * self._div
+        num = n * self.crystal.unit * self._div
         target = -((-num) // self._mul)
         return self.crystal.time_of_phase(target)
 

@@ -1,0 +1,189 @@
+"""The emulator's error tree (kernel errors live apart, in ``emulator.sim.errors``).
+
+::
+
+    EmulatorError(Exception)
+    └── ScenarioError(EmulatorError, ValueError)           anything wrong with a scenario
+        ├── ScenarioNotFoundError(ScenarioError, FileNotFoundError)
+        │                                                   no such file or bundled name
+        ├── ScenarioSyntaxError(ScenarioError)              malformed TOML (line, column)
+        │   └── OverrideSyntaxError(ScenarioSyntaxError)    a --set not of the form KEY=VALUE
+        ├── UnknownKeyError(ScenarioError, KeyError)        a key or section the schema lacks
+        ├── ScenarioTypeError(ScenarioError, TypeError)     a value of the wrong TOML type
+        ├── ScenarioRangeError(ScenarioError)               out of range, not among the choices,
+        │                                                   a missing required key, a bad interval
+        └── ScenarioConflictError(ScenarioError)            two settings contradict each other
+
+Every ``ScenarioError`` carries where and what went wrong as attributes, and ``str()``
+renders them as one line, the form the ``insfil`` command prints before exiting with 2::
+
+    FILE: KEY_PATH: PROBLEM; expected ALLOWED (did you mean SUGGESTION?)
+
+* ``file``: the scenario file as the user named it, ``--set`` or ``--seed`` when the bad
+  value came from the command line, ``<dict>`` for a scenario given as a mapping.
+* ``key_path``: dotted, with indices for arrays: ``sync.mode``, ``gps.outages[1]``,
+  ``faults[0].rate``. For malformed TOML, ``line L, column C`` stands in its place; for a
+  missing file or a malformed ``--set`` it is left out.
+* ``value``: the offending value exactly as given (shown in TOML-like form in the text).
+* ``problem``: what is wrong with it, e.g. ``'perpps' is not allowed``.
+* ``allowed``: what would have been accepted, e.g. ``one of 'per-pps', 'single'``.
+* ``suggestion``: the closest allowed key or value, when one is close (difflib), or None.
+
+Example::
+
+    scenarios/x.toml: sync.mode: 'perpps' is not allowed; expected one of 'per-pps',
+    'single', 'pps-timestamp' (did you mean 'per-pps'?)
+
+(one line; wrapped here for the page).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = [
+    "EmulatorError",
+    "OverrideSyntaxError",
+    "ScenarioConflictError",
+    "ScenarioError",
+    "ScenarioNotFoundError",
+    "ScenarioRangeError",
+    "ScenarioSyntaxError",
+    "ScenarioTypeError",
+    "UnknownKeyError",
+    "show",
+]
+
+_SHOW_LIMIT = 60  # characters of a shown value; a 10,000-element array must not flood the line
+
+
+class EmulatorError(Exception):
+    """Base of every error the emulator raises on purpose (not the kernel's ``SimError``)."""
+
+
+def show(value: object) -> str:
+    """A value as it would be written in TOML, for messages: ``true``, ``'x'``, ``[1, 2.5]``.
+
+    Strings use Python's quoting (single quotes, escapes), which is also TOML's literal
+    string form for ordinary text. Long renderings are cut to about 60 characters.
+    """
+    text = _show(value)
+    if len(text) > _SHOW_LIMIT:
+        text = text[: _SHOW_LIMIT - 3] + "..."
+    return text
+
+
+def _show(value: object) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, (int, str)):
+        return repr(value)
+    if isinstance(value, _dt.datetime):
+        return value.isoformat().replace("+00:00", "Z")
+    if isinstance(value, (_dt.date, _dt.time)):
+        return value.isoformat()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_show(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k} = {_show(v)}" for k, v in value.items()) + "}"
+    return repr(value)
+
+
+def _rebuild(cls: type[ScenarioError], state: dict[str, Any]) -> ScenarioError:
+    """Unpickle a ScenarioError (its constructor takes keyword arguments)."""
+    err = cls(state.pop("problem"), state.pop("allowed"))
+    err.__dict__.update(state)
+    return err
+
+
+class ScenarioError(EmulatorError, ValueError):
+    """A scenario (file, mapping, ``--set`` or ``--seed``) the emulator cannot run.
+
+    The loader fills ``file`` from the key path's provenance when the raiser did not
+    know it, so schema code raises with ``key_path`` only.
+    """
+
+    def __init__(
+        self,
+        problem: str,
+        allowed: str,
+        *,
+        file: str | None = None,
+        key_path: str | None = None,
+        value: object = None,
+        suggestion: object = None,
+        position: str | None = None,
+    ) -> None:
+        super().__init__(problem)
+        self.problem = problem
+        self.allowed = allowed
+        self.file = file
+        self.key_path = key_path
+        self.value = value
+        self.suggestion = suggestion
+        self.position = position  # "line 3, column 7" for malformed TOML
+
+    def __str__(self) -> str:
+        parts = [p for p in (self.file, self.position or self.key_path) if p]
+        parts.append(f"{self.problem}; expected {self.allowed}")
+        text = ": ".join(parts)
+        if self.suggestion is not None:
+            text += f" (did you mean {show(self.suggestion)}?)"
+        return text
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # the default reduction calls cls(*args), which lacks ``allowed``: needed so a
+        # sweep's worker processes can send a ScenarioError back to the parent
+        return (_rebuild, (type(self), dict(self.__dict__)))
+
+
+class ScenarioNotFoundError(ScenarioError, FileNotFoundError):
+    """The scenario is neither a readable file nor the name of a bundled scenario."""
+
+
+class ScenarioSyntaxError(ScenarioError):
+    """The file is not valid TOML (or not UTF-8); ``line`` and ``column`` are 1-based or None."""
+
+    def __init__(
+        self,
+        problem: str,
+        allowed: str,
+        *,
+        line: int | None = None,
+        column: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if line is not None and "position" not in kwargs:
+            kwargs["position"] = f"line {line}, column {column}"
+        super().__init__(problem, allowed, **kwargs)
+        self.line = line
+        self.column = column
+
+
+class OverrideSyntaxError(ScenarioSyntaxError):
+    """A ``--set`` argument that is not ``KEY=VALUE`` with a well-formed dotted key."""
+
+
+class UnknownKeyError(ScenarioError, KeyError):
+    """A key, section or array index that the schema does not have."""
+
+
+class ScenarioTypeError(ScenarioError, TypeError):
+    """A value of the wrong TOML type (checked before any range)."""
+
+
+class ScenarioRangeError(ScenarioError):
+    """A value of the right type outside what is allowed, or a required key missing."""
+
+
+class ScenarioConflictError(ScenarioError):
+    """Two settings that cannot both hold; the message names both keys."""

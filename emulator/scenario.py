@@ -1,0 +1,682 @@
+"""Scenario files: TOML in, a validated and fully typed :class:`Scenario` out, and back.
+
+* :func:`load_scenario` reads a file, a bundled scenario by name, or a mapping; applies
+  ``--set KEY=VALUE`` overrides and ``--seed``; validates every key against
+  ``emulator.schema`` (unknown keys, type before range, intervals, rules between keys);
+  fills every default; clips intervals to the run, recording each adjustment in
+  ``Scenario.notes`` (which goes to summary.json ``notes``).
+* :func:`dump_resolved` writes a scenario back as TOML with every key, so
+  ``load_scenario(that file) == scenario``; :func:`dumps` is the small TOML writer under it.
+* :func:`list_bundled` names the scenarios shipped with the package.
+
+Every failure is a :class:`~emulator.errors.ScenarioError` (one line: file, key path,
+bad value, what is allowed). Passing a source of the wrong Python type is a programming
+error and raises plain ``TypeError``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import math
+import re
+import tomllib
+import typing
+from collections.abc import Iterable, Mapping, Sequence
+from importlib import resources
+from importlib.resources.abc import Traversable
+from pathlib import Path
+from typing import Any
+
+from emulator.errors import (
+    OverrideSyntaxError,
+    ScenarioError,
+    ScenarioNotFoundError,
+    ScenarioRangeError,
+    ScenarioSyntaxError,
+    ScenarioTypeError,
+    UnknownKeyError,
+    show,
+)
+from emulator.schema import (
+    ADVISORIES,
+    CHECKS,
+    Fault,
+    InstantFault,
+    Interval,
+    IntervalFault,
+    Intervals,
+    Optional,
+    Run,
+    Scenario,
+    Tables,
+    closest,
+    is_section,
+    iter_keys,
+    iter_sections,
+    num,
+    schema_fields,
+    type_name,
+)
+
+__all__ = [
+    "MOVED_KEYS",
+    "Scenario",
+    "bundled_dir",
+    "dump_resolved",
+    "dumps",
+    "format_toml_value",
+    "list_bundled",
+    "load_scenario",
+    "parse_override",
+    "scenario_to_dict",
+    "write_resolved",
+]
+
+MOVED_KEYS: dict[str, str] = {
+    "adc.mclk_hz": "clocks.adc.nominal_hz",
+    "run.duration": "run.duration_s",
+    "clocks.nav.ppm_offset": "clocks.nav.ppm",
+    "clocks.inertial.ppm_offset": "clocks.inertial.ppm",
+    "clocks.adc.ppm_offset": "clocks.adc.ppm",
+}
+"""Keys people are likely to look for elsewhere: the unknown-key error suggests the real one."""
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+_OVERRIDE_PART = re.compile(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)")
+_TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)$")
+_TOML_AT_END = re.compile(r"\s*\(at end of document\)$")
+_SET_FORM = "KEY=VALUE with a dotted key path, such as run.duration_s=20 or faults[0].start_s=5"
+
+
+# --------------------------------------------------------------------------- bundled scenarios
+
+
+def bundled_dir() -> Traversable:
+    """Where the bundled scenarios live: the installed package data, else the checkout's scenarios/."""
+    try:
+        root = resources.files("emulator.bundled_scenarios")
+        if root.is_dir():
+            return root
+    except ModuleNotFoundError:
+        pass  # a repository checkout: no such package, the files sit next to emulator/
+    return Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def _bundled_files() -> dict[str, Traversable]:
+    root = bundled_dir()
+    if not root.is_dir():
+        return {}
+    return {
+        entry.name[: -len(".toml")]: entry
+        for entry in sorted(root.iterdir(), key=lambda e: e.name)
+        if entry.name.endswith(".toml") and entry.is_file()
+    }
+
+
+def _description(text: str, name: str) -> str:
+    """The first paragraph of the leading comment block, without a leading 'name:'."""
+    words: list[str] = []
+    for line in text.splitlines():
+        stripped = line.strip()
+        if not stripped.startswith("#"):
+            break
+        body = stripped.lstrip("#").strip()
+        if not body:
+            if words:
+                break
+            continue
+        words.append(body)
+    desc = " ".join(words)
+    prefix = f"{name}:"
+    if desc.startswith(prefix):
+        desc = desc[len(prefix) :].strip()
+    return desc
+
+
+def list_bundled() -> list[tuple[str, str]]:
+    """(name, one-line description) of every bundled scenario, sorted by name.
+
+    The description is the first paragraph of the file's leading comment lines.
+    """
+    return [(name, _description(entry.read_text(encoding="utf-8"), name)) for name, entry in _bundled_files().items()]
+
+
+# --------------------------------------------------------------------------- reading sources
+
+
+def _syntax_error(file: str, err: tomllib.TOMLDecodeError) -> ScenarioSyntaxError:
+    message = str(err)
+    line = column = None
+    m = _TOML_POSITION.search(message)
+    if m:
+        line, column = int(m.group(1)), int(m.group(2))
+        message = message[: m.start()]
+        return ScenarioSyntaxError(
+            f"malformed TOML ({message})", "valid TOML 1.0", file=file, line=line, column=column
+        )
+    m = _TOML_AT_END.search(message)
+    position = None
+    if m:
+        message = message[: m.start()]
+        position = "end of file"
+    return ScenarioSyntaxError(f"malformed TOML ({message})", "valid TOML 1.0", file=file, position=position)
+
+
+def _parse_text(text: str, file: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise _syntax_error(file, err) from None
+
+
+def _read(source: str | Path) -> tuple[dict[str, Any], str, str]:
+    """(raw table, file label for messages, scenario name) of a path or bundled name."""
+    label = str(source)
+    path = Path(source)
+    bundled = _bundled_files()
+    if path.is_file():
+        entry: Traversable = path
+        name = path.stem
+    elif isinstance(source, str) and "/" not in source and "\\" not in source and source.removesuffix(".toml") in bundled:
+        name = source.removesuffix(".toml")
+        entry = bundled[name]
+    else:
+        names = sorted(bundled)
+        problem = "is a directory" if path.is_dir() else "not a file or a bundled scenario"
+        raise ScenarioNotFoundError(
+            problem,
+            "a path to a TOML file or a bundled scenario name: " + ", ".join(show(n) for n in names),
+            file=label,
+            value=label,
+            suggestion=closest(path.name.removesuffix(".toml"), names) if not path.is_dir() else None,
+        )
+    try:
+        data = entry.read_bytes()
+    except OSError as err:
+        raise ScenarioNotFoundError(
+            f"cannot be read ({err.strerror or err})", "a readable TOML file", file=label, value=label
+        ) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        column = err.start - (data.rfind(b"\n", 0, err.start) + 1) + 1
+        bad = data[err.start : err.end]
+        raise ScenarioSyntaxError(
+            f"byte {bad[0]:#04x} is not UTF-8 text", "a TOML file encoded as UTF-8", file=label, value=bad, line=line, column=column
+        ) from None
+    return _parse_text(text, label), label, name
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def parse_override(text: str) -> tuple[tuple[str | int, ...], object]:
+    """Split ``--set`` text ``a.b[0].c=VALUE`` into its key path and value.
+
+    VALUE is parsed as a TOML value, or taken as a string when that fails (so
+    ``ekf.model=exponential`` needs no quotes). Raises OverrideSyntaxError.
+    """
+    if not isinstance(text, str):
+        raise TypeError(f"an override must be a str, not {type(text).__name__}")
+    if "=" not in text:
+        raise OverrideSyntaxError(f"{show(text)} has no '='", _SET_FORM, file="--set", value=text)
+    key_text, value_text = text.split("=", 1)
+    key_text = key_text.strip()
+    if not key_text:
+        raise OverrideSyntaxError(f"{show(text)} has an empty key", _SET_FORM, file="--set", value=text)
+    path: list[str | int] = []
+    for part in key_text.split("."):
+        m = _OVERRIDE_PART.fullmatch(part)
+        if not m:
+            what = "an empty part" if not part else f"the bad part {show(part)}"
+            raise OverrideSyntaxError(f"{show(text)} has {what} in its key", _SET_FORM, file="--set", value=text)
+        path.append(m.group(1))
+        path.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    value_text = value_text.strip()
+    value: object = value_text
+    try:
+        parsed = tomllib.loads(f"v = {value_text}")
+    except tomllib.TOMLDecodeError:
+        pass  # not a TOML value: the CONTRACT says take the text as a string
+    else:
+        if list(parsed) == ["v"]:  # "1\nx = 2" parses, but is not one value
+            value = parsed["v"]
+    return tuple(path), value
+
+
+def _path_text(path: Sequence[str | int]) -> str:
+    out = ""
+    for p in path:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
+    return out
+
+
+def _apply_override(raw: dict[str, Any], path: tuple[str | int, ...], value: object) -> None:
+    node: Any = raw
+    for i, part in enumerate(path[:-1]):
+        nxt = path[i + 1]
+        here = _path_text(path[: i + 1])
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                n = len(node) if isinstance(node, list) else 0
+                raise UnknownKeyError(
+                    f"there is no element {part}",
+                    f"an index from 0 to {n - 1}" if n else "no index (the array is empty)",
+                    file="--set",
+                    key_path=here,
+                    value=part,
+                )
+            node = node[part]
+            continue
+        if not isinstance(node, dict):
+            raise ScenarioTypeError(
+                f"{show(node)} is {type_name(node)}, not a table",
+                "a key path through tables",
+                file="--set",
+                key_path=_path_text(path[:i]),
+                value=node,
+            )
+        if part not in node:
+            if isinstance(nxt, int):
+                raise UnknownKeyError(
+                    f"there is no element {nxt}",
+                    "an index into an array the scenario file has",
+                    file="--set",
+                    key_path=_path_text(path[: i + 2]),
+                    value=nxt,
+                )
+            node[part] = {}
+        node = node[part]
+    last = path[-1]
+    where = _path_text(path[:-1])
+    if isinstance(last, int):
+        if not isinstance(node, list) or last >= len(node):
+            n = len(node) if isinstance(node, list) else 0
+            raise UnknownKeyError(
+                f"there is no element {last}",
+                f"an index from 0 to {n - 1}" if n else "no index (the array is empty)",
+                file="--set",
+                key_path=_path_text(path),
+                value=last,
+            )
+        node[last] = value
+        return
+    if not isinstance(node, dict):
+        raise ScenarioTypeError(
+            f"{show(node)} is {type_name(node)}, not a table",
+            "a key path through tables",
+            file="--set",
+            key_path=where,
+            value=node,
+        )
+    node[last] = value
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _within(path: str, prefix: str) -> bool:
+    return path == prefix or path.startswith(prefix + ".") or path.startswith(prefix + "[")
+
+
+class _Validator:
+    """Walks raw TOML against the schema classes, tracking where each value came from."""
+
+    def __init__(self, file: str, overridden: list[str], seeded: bool) -> None:
+        self.file = file
+        self.overridden = overridden
+        self.seeded = seeded
+        self.duration_s = 0.0
+        self.notes: list[str] = []
+
+    def origin(self, key_path: str | None) -> str:
+        """--set / --seed when the value at key_path came from the command line."""
+        if key_path is None:
+            return self.file
+        if self.seeded and key_path == "run.seed":
+            return "--seed"
+        for p in self.overridden:
+            # inside what --set wrote, or a table --set created on its way to a key
+            if _within(key_path, p) or _within(p, key_path):
+                return "--set"
+        return self.file
+
+    # ---- tables
+
+    def table(self, cls: type, raw: object, path: str, label: str, extra: Sequence[str] = ()) -> Any:
+        """Build ``cls`` from ``raw``: unknown keys, each key's kind, defaults, sub-tables.
+
+        ``label`` names the table in messages ("[run]", "a 'unplug' fault table");
+        ``extra`` are keys handled by the caller (``kind``), listed among the allowed.
+        """
+        if not isinstance(raw, Mapping):
+            raise ScenarioTypeError(
+                f"{show(raw)} is {type_name(raw)}", f"a table of {label} keys", key_path=path, value=raw
+            )
+        fields = schema_fields(cls)
+        names = [f.name for f in fields]
+        for k in raw:
+            if k not in names:
+                raise self.unknown(path, k, raw[k], [*extra, *names], label)
+        values: dict[str, Any] = {}
+        for f in fields:
+            p = f"{path}.{f.name}" if path else f.name
+            if is_section(f):
+                values[f.name] = self.table(f.metadata["section"], raw.get(f.name, {}), p, f"[{p}]")
+                continue
+            kind = f.metadata["kind"]
+            if f.name not in raw:
+                if f.default is dataclasses.MISSING:
+                    raise ScenarioRangeError(
+                        "missing", f"{kind.describe(f.metadata['unit'])} (required in {label})", key_path=p
+                    )
+                continue  # the dataclass default
+            if isinstance(kind, Tables):
+                values[f.name] = self.tables(kind, raw[f.name], p)
+            else:
+                v = kind.check(raw[f.name], p, f.metadata["unit"])
+                values[f.name] = self.clip(kind, v, p)
+        return cls(**values)
+
+    def unknown(self, path: str, k: str, value: object, names: list[str], label: str) -> UnknownKeyError:
+        """The error for key ``k`` not in this table, with the likeliest intended key."""
+        p = f"{path}.{k}" if path else k
+        suggestion: str | None = MOVED_KEYS.get(p) or closest(k, names)
+        if suggestion is None:
+            # a key written in the wrong table: look for it (or a near spelling) elsewhere
+            everywhere = [kp for kp, _ in iter_keys()] + [sp for sp, _ in iter_sections()]
+            exact = [kp for kp in everywhere if kp.rsplit(".", 1)[-1] == k]
+            if exact:
+                suggestion = exact[0]
+            else:
+                tails = {kp.rsplit(".", 1)[-1]: kp for kp in reversed(everywhere)}
+                near = closest(k, list(tails))
+                suggestion = tails[near] if near is not None else None
+        listing = ", ".join(show(n) for n in names)
+        if path:
+            return UnknownKeyError("unknown key", f"a key of {label}: {listing}", key_path=p, value=value, suggestion=suggestion)
+        return UnknownKeyError("unknown section", f"one of {listing}", key_path=p, value=value, suggestion=suggestion)
+
+    def tables(self, kind: Tables, raw: object, path: str) -> tuple[Any, ...]:
+        """Validate an array of kind-tagged tables (faults, segments)."""
+        if not isinstance(raw, (list, tuple)):
+            raise ScenarioTypeError(f"{show(raw)} is {type_name(raw)}", kind.describe(""), key_path=path, value=raw)
+        kinds = list(kind.registry)
+        out = []
+        for i, item in enumerate(raw):
+            p = f"{path}[{i}]"
+            if not isinstance(item, Mapping):
+                raise ScenarioTypeError(f"{show(item)} is {type_name(item)}", kind.describe(""), key_path=p, value=item)
+            if "kind" not in item:
+                raise ScenarioRangeError(
+                    "has no kind", "kind = " + ", ".join(show(k) for k in kinds), key_path=p, value=dict(item)
+                )
+            name = item["kind"]
+            if not isinstance(name, str):
+                raise ScenarioTypeError(
+                    f"{show(name)} is {type_name(name)}", "one of " + ", ".join(show(k) for k in kinds), key_path=f"{p}.kind", value=name
+                )
+            if name not in kind.registry:
+                raise ScenarioRangeError(
+                    f"{show(name)} is not allowed",
+                    "one of " + ", ".join(show(k) for k in kinds),
+                    key_path=f"{p}.kind",
+                    value=name,
+                    suggestion=closest(name, kinds),
+                )
+            cls = kind.registry[name]
+            body = {k: v for k, v in item.items() if k != "kind"}
+            built = self.table(cls, body, p, f"a {show(name)} table", extra=("kind",))
+            if isinstance(built, IntervalFault) and built.end_s < built.start_s:
+                raise ScenarioRangeError(
+                    f"end_s = {show(built.end_s)} is before start_s = {show(built.start_s)}",
+                    "end_s >= start_s",
+                    key_path=f"{p}.end_s",
+                    value=item.get("end_s"),
+                )
+            if isinstance(built, Fault):
+                built = self.clip_fault(built, i, p)
+                if built is None:
+                    continue
+            out.append(built)
+        return tuple(out)
+
+    # ---- clipping to the run
+
+    def clip(self, kind: object, value: Any, path: str) -> Any:
+        inner = kind.inner if isinstance(kind, Optional) else kind
+        d = self.duration_s
+        tail = f"(run.duration_s = {num(d)})"
+        if isinstance(inner, Intervals):
+            kept = []
+            for i, (a, b) in enumerate(value):
+                if a >= d:
+                    self.notes.append(f"{path}[{i}]: {show([a, b])} dropped: it starts at or after the end of the run {tail}")
+                elif b > d:
+                    self.notes.append(f"{path}[{i}]: {show([a, b])} clipped to {show([a, d])} {tail}")
+                    kept.append((a, d))
+                else:
+                    kept.append((a, b))
+            return tuple(kept)
+        if isinstance(inner, Interval) and value is not None:
+            a, b = value
+            if a >= d:
+                self.notes.append(f"{path}: {show([a, b])} covers nothing: it starts at or after the end of the run {tail}")
+                return (d, d)
+            if b > d:
+                self.notes.append(f"{path}: {show([a, b])} clipped to {show([a, d])} {tail}")
+                return (a, d)
+        return value
+
+    def clip_fault(self, fault: Fault, index: int, path: str) -> Fault | None:
+        d = self.duration_s
+        tail = f"(run.duration_s = {num(d)})"
+        label = f"{path} ({fault.KIND}):"
+        if fault.start_s >= d:
+            when = show([fault.start_s, fault.end_s]) if isinstance(fault, IntervalFault) else f"at {num(fault.start_s)} s"
+            self.notes.append(f"{label} {when} dropped: it starts at or after the end of the run {tail}")
+            return None
+        if isinstance(fault, IntervalFault) and fault.end_s > d:
+            self.notes.append(f"{label} {show([fault.start_s, fault.end_s])} clipped to {show([fault.start_s, d])} {tail}")
+            return dataclasses.replace(fault, end_s=d)
+        return fault
+
+
+def load_scenario(
+    source: str | Path | Mapping[str, Any],
+    overrides: Sequence[str] = (),
+    *,
+    seed: int | None = None,
+) -> Scenario:
+    """Load, override, validate and complete a scenario.
+
+    ``source``: a path to a TOML file, the name of a bundled scenario (``"stadium_paper"``),
+    or a mapping shaped like the TOML. ``overrides``: ``--set`` strings ``a.b.c=VALUE``,
+    applied in order, validated exactly like the file. ``seed``: replaces ``run.seed``.
+
+    Raises ScenarioError (see ``emulator.errors``) for anything that cannot run.
+    """
+    if isinstance(overrides, str):
+        raise TypeError("overrides must be a sequence of 'KEY=VALUE' strings, not one str")
+    if isinstance(source, Mapping):
+        raw: dict[str, Any] = _deep_copy(source)
+        file, name = "<dict>", "scenario"
+    elif isinstance(source, (str, Path)):
+        raw, file, name = _read(source)
+    else:
+        raise TypeError(f"a scenario source is a path, a bundled name or a mapping, not {type(source).__name__}")
+    overridden: list[str] = []
+    for text in overrides:
+        path, value = parse_override(text)
+        _apply_override(raw, path, value)
+        overridden.append(_path_text(path))
+    if seed is not None:
+        run = raw.setdefault("run", {})
+        if not isinstance(run, dict):
+            raise ScenarioTypeError(f"{show(run)} is {type_name(run)}", "a table of [run] settings", file=file, key_path="run", value=run)
+        run["seed"] = seed
+    v = _Validator(file, overridden, seed is not None)
+    try:
+        v.duration_s = _duration(raw)
+        built: Scenario = v.table(Scenario, raw, "", "the scenario")
+        for rule in CHECKS:
+            rule(built)
+        notes = list(v.notes)
+        for advise in ADVISORIES:
+            notes += advise(built)
+    except ScenarioError as err:
+        if err.file is None:
+            err.file = v.origin(err.key_path)
+        raise
+    return dataclasses.replace(built, name=name, source=None if file == "<dict>" else file, notes=tuple(notes))
+
+
+def _duration(raw: Mapping[str, Any]) -> float:
+    """run.duration_s, checked ahead of the rest: run's own trace window is clipped to it."""
+    f = next(f for f in dataclasses.fields(Run) if f.name == "duration_s")
+    run = raw.get("run")
+    if isinstance(run, Mapping) and "duration_s" in run:
+        return float(f.metadata["kind"].check(run["duration_s"], "run.duration_s", f.metadata["unit"]))
+    return float(typing.cast(float, f.default))
+
+
+def _deep_copy(value: Any) -> Any:
+    # overrides edit the tree in place; the caller's mapping must stay as it was
+    if isinstance(value, Mapping):
+        return {k: _deep_copy(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_deep_copy(v) for v in value]
+    return value
+
+
+# --------------------------------------------------------------------------- back to TOML
+
+
+def scenario_to_dict(obj: Any) -> dict[str, Any]:
+    """A section (or the whole scenario) as nested plain dicts/lists; unset keys left out."""
+    out: dict[str, Any] = {}
+    for f in schema_fields(type(obj)):
+        v = getattr(obj, f.name)
+        if is_section(f):
+            out[f.name] = scenario_to_dict(v)
+        else:
+            t = f.metadata["kind"].to_toml(v)
+            if t is not None:
+                out[f.name] = t
+    return out
+
+
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def _toml_string(s: str) -> str:
+    parts = []
+    for ch in s:
+        code = ord(ch)
+        if ch in _ESCAPES:
+            parts.append(_ESCAPES[ch])
+        elif code < 0x20 or code == 0x7F:
+            parts.append(f"\\u{code:04X}")
+        elif 0xD800 <= code <= 0xDFFF:
+            raise ValueError(f"a lone surrogate U+{code:04X} cannot be written as TOML")
+        else:
+            parts.append(ch)
+    return '"' + "".join(parts) + '"'
+
+
+def _toml_key(k: str) -> str:
+    return k if _BARE_KEY.fullmatch(k) else _toml_string(k)
+
+
+def format_toml_value(v: object) -> str:
+    """One TOML value, inline: numbers round-trip through repr, tables become inline tables."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)  # shortest text that reads back as the same double
+    if isinstance(v, str):
+        return _toml_string(v)
+    if isinstance(v, _dt.datetime):
+        text = v.isoformat()
+        return text[:-6] + "Z" if text.endswith("+00:00") else text
+    if isinstance(v, (_dt.date, _dt.time)):
+        return v.isoformat()
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(format_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {format_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML: {v!r}")
+
+
+def _is_table_array(v: object) -> bool:
+    return isinstance(v, (list, tuple)) and bool(v) and all(isinstance(x, Mapping) for x in v)
+
+
+def _write_table(lines: list[str], table: Mapping[str, Any], path: list[str], header: str | None) -> None:
+    plain = [(k, v) for k, v in table.items() if not isinstance(v, Mapping) and not _is_table_array(v)]
+    subtables = [(k, v) for k, v in table.items() if isinstance(v, Mapping)]
+    arrays = [(k, v) for k, v in table.items() if _is_table_array(v)]
+    if header is not None and (plain or not (subtables or arrays) or header.startswith("[[")):
+        if lines:
+            lines.append("")
+        lines.append(header)
+    for k, v in plain:
+        lines.append(f"{_toml_key(k)} = {format_toml_value(v)}")
+    for k, v in subtables:
+        sub = path + [_toml_key(k)]
+        _write_table(lines, v, sub, "[" + ".".join(sub) + "]")
+    for k, items in arrays:
+        sub = path + [_toml_key(k)]
+        for item in items:
+            _write_table(lines, item, sub, "[[" + ".".join(sub) + "]]")
+
+
+def dumps(data: Mapping[str, Any], comments: Iterable[str] = ()) -> str:
+    """``data`` as a TOML document: scalars and arrays inline, tables and arrays of tables as headers.
+
+    Supports booleans, ints, floats (inf and nan too), strings (escaped), date-times,
+    arrays (nested), tables and arrays of tables. ``comments`` go first, one per line.
+    """
+    lines = [f"# {c}" if c else "#" for c in comments]
+    body: list[str] = []
+    _write_table(body, data, [], None)
+    if lines and body:
+        lines.append("")
+    return "\n".join(lines + body) + "\n"
+
+
+def dump_resolved(scenario: Scenario) -> str:
+    """The scenario as TOML with every key: ``load_scenario`` of it gives an equal Scenario."""
+    comments = [
+        f"insfil resolved scenario: {scenario.name}" + (f" (from {scenario.source})" if scenario.source else ""),
+        "Every key with the value the run used: defaults filled in, --set and --seed applied,",
+        "intervals clipped to the run.",
+    ]
+    unset = [p for p, f in iter_keys() if f.metadata["kind"].to_toml(_get(scenario, p)) is None]
+    if unset:
+        comments.append("Unset (left out; see docs/scenarios.md for what that means): " + ", ".join(unset) + ".")
+    if scenario.notes:
+        comments.append("")
+        comments.append("notes:")
+        comments += [f"  {n}" for n in scenario.notes]
+    return dumps(scenario_to_dict(scenario), comments)
+
+
+def _get(obj: Any, path: str) -> Any:
+    for part in path.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def write_resolved(scenario: Scenario, path: str | Path) -> None:
+    """Write :func:`dump_resolved` to ``path`` (UTF-8), e.g. ``DIR/scenario.resolved.toml``."""
+    Path(path).write_text(dump_resolved(scenario), encoding="utf-8")
+

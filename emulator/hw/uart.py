@@ -350,11 +350,12 @@ class UartTransmitter:
         self.bytes_sent = 0
         self.last_end_ps = 0
 
-    def write(self, byte: int) -> int:
-        """Queue one byte at the current time; returns the start time (ps) of its frame."""
+    def write(self, byte: int, at_ps: int | None = None) -> int:
+        """Queue one byte at the current time (or at ``at_ps``, not before the previous
+        write: a handler running ahead of the kernel); returns the start time (ps) of its frame."""
         if not 0 <= byte <= 0xFF:
             raise UartConfigError(f"UART {self.name}: not a byte: {byte!r}")
-        now = self.kernel.now
+        now = self.kernel.now if at_ps is None else at_ps
         if now < self.last_end_ps:
             # busy: the frame follows the previous one back to back
             n = self._next_free_tick
@@ -374,10 +375,10 @@ class UartTransmitter:
         self.wire.carry(frame)
         return start
 
-    def write_bytes(self, data: bytes) -> int:
-        """Queue several bytes; returns the time (ps) at which the last stop bit ends."""
+    def write_bytes(self, data: bytes, at_ps: int | None = None) -> int:
+        """Queue several bytes (at ``at_ps`` or now); returns the time (ps) the last stop bit ends."""
         for b in data:
-            self.write(b)
+            self.write(b, at_ps)
         return self.last_end_ps
 
     def idle_at(self) -> int:

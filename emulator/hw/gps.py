@@ -1,0 +1,235 @@
+"""The GPS receiver: PPS on every GPS second, and an NMEA burst per epoch over its own UART.
+
+* Epoch k is the true instant k seconds (simulated time 0 is a GPS second with a PPS
+  edge). The PPS line rises at k s plus Gaussian jitter (``pps_jitter_ns`` rms, rounded
+  to the picosecond) and falls ``pps_width_ms`` later.
+* The fix of epoch k is the vehicle truth at k s plus the error model: white position
+  noise (per axis), an optional first-order Gauss-Markov position error (sigma, tau),
+  speed and course noise, course left empty below ``min_speed_for_course_mps``, an
+  optional static hold (position frozen while the truth is at rest) and an optional
+  velocity lag (velocity from the truth ``velocity_lag_s`` earlier).
+* The sentences of epoch k (GGA, RMC, VTG, ZDA by default) leave the UART starting a
+  latency drawn uniformly from [latency_min_ms, latency_max_ms] after the epoch, back to
+  back, as long as their bytes take at the receiver's baud; each carries its epoch's
+  time field, so a burst at 4800 baud that runs past the next second is still tied to
+  its epoch.
+* During a receiver outage the sentences say so (GGA quality 0, RMC status V, empty
+  position fields); PPS keeps going unless ``pps_during_outage`` is false.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from emulator.hw.lines import DigitalLine
+from emulator.hw.uart import UartTransmitter
+from emulator.hw.vehicle import GeodeticOrigin, Trajectory, ned_to_geodetic
+from emulator.sim.kernel import Kernel
+from emulator.sim.time import PS_PER_MS, PS_PER_S
+from protocol import nmea
+
+MPS_PER_KNOT = 1852.0 / 3600.0
+
+
+@dataclass(frozen=True)
+class GpsConfig:
+    """Receiver parameters (units in the names); defaults follow HARDWARE.md (u-blox 6 class)."""
+
+    start_utc: dt.datetime = dt.datetime(2024, 6, 3, 10, 0, 0, tzinfo=dt.timezone.utc)
+    latency_min_ms: float = 50.0
+    latency_max_ms: float = 150.0
+    sentences: tuple[str, ...] = ("GGA", "RMC", "VTG", "ZDA")
+    talker: str = "GP"
+    pps_width_ms: float = 100.0
+    pps_jitter_ns: float = 30.0
+    position_noise_m: float = 1.5
+    gauss_markov_sigma_m: float = 0.0
+    gauss_markov_tau_s: float = 60.0
+    speed_noise_mps: float = 0.05
+    course_noise_deg: float = 0.5
+    min_speed_for_course_mps: float = 0.5
+    static_hold: bool = False
+    static_hold_speed_mps: float = 0.1
+    velocity_lag_s: float = 0.0
+    outages: tuple[tuple[float, float], ...] = ()
+    pps_during_outage: bool = True
+    satellites: int = 9
+    hdop: float = 0.9
+    emit_nmea: bool = True
+
+
+@dataclass(frozen=True)
+class GpsFix:
+    """What the receiver reported for one epoch, with the truth it came from."""
+
+    epoch: int
+    epoch_ps: int
+    pps_ps: int | None
+    utc: dt.datetime
+    valid: bool
+    north_m: float
+    east_m: float
+    lat_deg: float
+    lon_deg: float
+    speed_mps: float
+    course_deg: float | None
+    true_north_m: float
+    true_east_m: float
+    true_speed_mps: float
+    true_course_deg: float
+    burst_start_ps: int
+    burst_bytes: int
+
+
+class GpsReceiver:
+    """PPS and NMEA from the vehicle truth; one kernel event per PPS edge and per burst."""
+
+    def __init__(
+        self,
+        kernel: Kernel,
+        trajectory: Trajectory,
+        origin: GeodeticOrigin,
+        config: GpsConfig,
+        rng: np.random.Generator,
+        uart: UartTransmitter,
+        pps: DigitalLine,
+        *,
+        altitude_m: float | None = None,
+    ) -> None:
+        self.kernel = kernel
+        self.trajectory = trajectory
+        self.origin = origin
+        self.cfg = config
+        self.rng = rng
+        self.uart = uart
+        self.pps = pps
+        self.altitude_m = origin.alt_m if altitude_m is None else altitude_m
+        self.fix_listeners: list[Callable[[GpsFix], None]] = []
+        self.pps_edges: list[int] = []  # rising edges (kept short: consumers read as they go)
+        self._gm = np.zeros(2)
+        self._hold: tuple[float, float] | None = None
+        self.fixes = 0
+        self.sentences_sent = 0
+        self.bytes_sent = 0
+        self._outages_ps = [(int(a * PS_PER_S), int(b * PS_PER_S)) for a, b in config.outages]
+        self._epoch = 0
+
+    def start(self, until_ps: int) -> None:
+        """Schedule epochs 0..floor(until) (each schedules its own PPS and burst)."""
+        self._until = until_ps
+        self.kernel.schedule(0, self._epoch_event, 0)
+
+    def in_outage(self, t_ps: int) -> bool:
+        return any(a <= t_ps < b for a, b in self._outages_ps)
+
+    def _epoch_event(self, k: int) -> None:
+        epoch_ps = k * PS_PER_S
+        cfg = self.cfg
+        outage = self.in_outage(epoch_ps)
+        # jitter drawn every epoch, so outages do not shift the stream of later epochs
+        jitter_ps = int(round(float(self.rng.normal(0.0, cfg.pps_jitter_ns)) * 1000))
+        latency_ps = int(round(float(self.rng.uniform(cfg.latency_min_ms, cfg.latency_max_ms)) * PS_PER_MS))
+        pps_ps: int | None = None
+        if not outage or cfg.pps_during_outage:
+            pps_ps = max(epoch_ps + jitter_ps, self.kernel.now)
+            self.kernel.schedule(pps_ps, self._pps_edge, 1)
+            self.kernel.schedule(pps_ps + int(cfg.pps_width_ms * PS_PER_MS), self._pps_edge, 0)
+        fix_errors = self._draw_errors()
+        self.kernel.schedule(epoch_ps + latency_ps, self._burst, k, epoch_ps, pps_ps, outage, fix_errors)
+        nxt = (k + 1) * PS_PER_S
+        if nxt <= self._until:
+            self.kernel.schedule(max(nxt - PS_PER_S // 1000, self.kernel.now), self._epoch_event, k + 1)
+
+    def _pps_edge(self, level: int) -> None:
+        if level:
+            self.pps_edges.append(self.kernel.now)
+            if len(self.pps_edges) > 4096:
+                del self.pps_edges[:2048]
+        self.pps.set(self.kernel.now, level)
+
+    def _draw_errors(self) -> tuple[float, float, float, float]:
+        cfg = self.cfg
+        rng = self.rng
+        white = rng.normal(0.0, cfg.position_noise_m, 2)
+        if cfg.gauss_markov_sigma_m > 0:
+            a = math.exp(-1.0 / cfg.gauss_markov_tau_s)
+            self._gm = a * self._gm + cfg.gauss_markov_sigma_m * math.sqrt(1 - a * a) * rng.normal(0.0, 1.0, 2)
+        dn, de = (white + self._gm).tolist()
+        dv = float(rng.normal(0.0, cfg.speed_noise_mps))
+        dc = float(rng.normal(0.0, cfg.course_noise_deg))
+        return dn, de, dv, dc
+
+    def _burst(self, k: int, epoch_ps: int, pps_ps: int | None, outage: bool, errors: tuple[float, float, float, float]) -> None:
+        cfg = self.cfg
+        t_s = epoch_ps / PS_PER_S
+        truth = self.trajectory.state_at(t_s)
+        vel = self.trajectory.state_at(max(0.0, t_s - cfg.velocity_lag_s)) if cfg.velocity_lag_s else truth
+        dn, de, dv, dc = errors
+        north, east = truth.north_m + dn, truth.east_m + de
+        if cfg.static_hold:
+            if truth.speed_mps < cfg.static_hold_speed_mps:
+                if self._hold is None:
+                    self._hold = (north, east)
+                north, east = self._hold
+            else:
+                self._hold = None
+        speed = max(0.0, vel.speed_mps + dv)
+        course: float | None = (math.degrees(vel.course_rad) + dc) % 360.0
+        if speed < cfg.min_speed_for_course_mps:
+            course = None
+        lat, lon, _ = ned_to_geodetic(north, east, 0.0, self.origin)
+        utc = cfg.start_utc + dt.timedelta(seconds=k)
+        sod = utc.hour * 3600 + utc.minute * 60 + utc.second
+        valid = not outage
+        burst = self._sentences(sod, utc.date(), valid, lat, lon, speed, course)
+        start = self.kernel.now
+        if cfg.emit_nmea:
+            self.uart.write_bytes(burst)
+            self.bytes_sent += len(burst)
+        fix = GpsFix(
+            epoch=k, epoch_ps=epoch_ps, pps_ps=pps_ps, utc=utc, valid=valid,
+            north_m=north, east_m=east, lat_deg=lat, lon_deg=lon, speed_mps=speed, course_deg=course,
+            true_north_m=truth.north_m, true_east_m=truth.east_m, true_speed_mps=truth.speed_mps,
+            true_course_deg=math.degrees(truth.course_rad) % 360.0, burst_start_ps=start, burst_bytes=len(burst),
+        )
+        self.fixes += valid
+        for listener in self.fix_listeners:
+            listener(fix)
+
+    def _sentences(self, sod: float, day: dt.date, valid: bool, lat: float, lon: float, speed: float, course: float | None) -> bytes:
+        cfg = self.cfg
+        out = []
+        for kind in cfg.sentences:
+            if kind == "GGA":
+                out.append(nmea.encode_gga(
+                    sod, lat if valid else None, lon if valid else None, quality=1 if valid else 0,
+                    satellites=cfg.satellites if valid else 0, hdop=cfg.hdop if valid else None,
+                    altitude_m=self.altitude_m if valid else None, geoid_separation_m=36.5 if valid else None,
+                    talker=cfg.talker))
+            elif kind == "RMC":
+                out.append(nmea.encode_rmc(
+                    sod, lat if valid else None, lon if valid else None, speed if valid else None,
+                    course if valid else None, day, status="A" if valid else "V", mode="A" if valid else "N",
+                    talker=cfg.talker))
+            elif kind == "VTG":
+                out.append(nmea.encode_vtg(course if valid else None, speed if valid else None,
+                                           mode="A" if valid else "N", talker=cfg.talker))
+            elif kind == "ZDA":
+                out.append(nmea.encode_zda(sod, day, talker=cfg.talker))
+            else:
+                raise ValueError(f"Not a sentence the receiver can send: {kind!r} (allowed: GGA, RMC, VTG, ZDA)")
+        self.sentences_sent += len(out)
+        return b"".join(out)
+
+
+def fix_as_mapping(fix: GpsFix) -> dict[str, object]:
+    """The fix's fields as plain values (for time series)."""
+    return {f: getattr(fix, f) for f in GpsFix.__dataclass_fields__}
+
+
+__all__: Sequence[str] = ["GpsConfig", "GpsFix", "GpsReceiver", "MPS_PER_KNOT", "fix_as_mapping"]

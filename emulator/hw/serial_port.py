@@ -1,0 +1,139 @@
+"""Register-level serial ports the firmware sees: a 16550-style UART and the 8051 serial port.
+
+Both sit on a :class:`emulator.hw.uart.UartReceiver` (the sampling receiver delivers each
+byte with its error flags at mid-stop-bit) and a :class:`UartTransmitter`.
+
+16550 (LPC2148 / LPC23xx UARTn)
+    16-byte RX FIFO. The receive-data-available interrupt (RDA) is raised when the FIFO
+    holds ``trigger_level`` bytes (FCR RX trigger: 1, 4, 8 or 14). A FIFO holding fewer
+    bytes raises the character time-out interrupt (CTI) once no byte has arrived and none
+    has been read for ``cti_chars`` character times (4, within the 3.5..4.5 the LPC user
+    manual states). A byte arriving at a full FIFO is lost and sets OE in the line status.
+    LSR bits: DR, OE, PE, FE, BI as the 16550 names them.
+
+8051 serial port (mode 1)
+    One receive buffer (SBUF) and the RI flag. A byte completing while RI is still set is
+    lost (the 8051 loads SBUF only when RI = 0); the interrupt is raised at mid-stop-bit.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from fractions import Fraction
+
+from emulator.hw.uart import BI, FE, PE, BaudGenerator, FrameFormat
+from emulator.sim.kernel import Kernel
+
+DR = 0x01  # data ready
+OE = 0x02  # overrun error
+
+RxInterrupt = Callable[[int, str], None]  # (time_ps, "RDA" | "CTI" | "RI")
+
+
+class Uart16550:
+    """Receive side of a 16550-style UART with FIFO, trigger level and character time-out."""
+
+    FIFO_DEPTH = 16
+
+    def __init__(self, kernel: Kernel, baud: BaudGenerator, fmt: FrameFormat, *, trigger_level: int = 1, cti_chars: Fraction = Fraction(4), name: str = "") -> None:
+        if trigger_level not in (1, 4, 8, 14):
+            raise ValueError(f"UART {name}: Not a valid RX trigger level: {trigger_level!r} (allowed: 1, 4, 8, 14)")
+        self.kernel = kernel
+        self.name = name
+        self.trigger_level = trigger_level
+        self.fifo: deque[tuple[int, int, int]] = deque()  # (time_ps, byte, flags)
+        self.on_interrupt: RxInterrupt | None = None
+        bit_ps = Fraction(10**12) / baud.nominal_baud
+        self.cti_ps = int(cti_chars * fmt.bits_per_frame * bit_ps)
+        self._cti_event: list | None = None
+        self.LSR = 0
+        self.overruns = 0
+        self.framing_errors = 0
+        self.parity_errors = 0
+        self.breaks = 0
+        self.bytes_in = 0
+        self.rda_interrupts = 0
+        self.cti_interrupts = 0
+
+    # sink of the sampling receiver
+    def receive(self, t_ps: int, byte: int, flags: int) -> None:
+        self.bytes_in += 1
+        if flags & FE:
+            self.framing_errors += 1
+        if flags & PE:
+            self.parity_errors += 1
+        if flags & BI:
+            self.breaks += 1
+        if len(self.fifo) >= self.FIFO_DEPTH:
+            self.overruns += 1
+            self.LSR |= OE
+            return
+        self.fifo.append((t_ps, byte, flags))
+        self.LSR |= DR | (flags & (FE | PE | BI))
+        if self._cti_event is not None:
+            Kernel.cancel(self._cti_event)
+            self._cti_event = None
+        if len(self.fifo) >= self.trigger_level:
+            self.rda_interrupts += 1
+            if self.on_interrupt is not None:
+                self.on_interrupt(t_ps, "RDA")
+        if self.fifo:
+            self._cti_event = self.kernel.schedule(t_ps + self.cti_ps, self._character_timeout)
+
+    def _character_timeout(self) -> None:
+        self._cti_event = None
+        if self.fifo:
+            self.cti_interrupts += 1
+            if self.on_interrupt is not None:
+                self.on_interrupt(self.kernel.now, "CTI")
+
+    def read_all(self) -> list[tuple[int, int, int]]:
+        """What a handler reading RBR until DR clears gets: (arrival time, byte, flags) each."""
+        out = list(self.fifo)
+        self.fifo.clear()
+        self.LSR &= ~(DR | FE | PE | BI)
+        if self._cti_event is not None:
+            Kernel.cancel(self._cti_event)
+            self._cti_event = None
+        return out
+
+    def read_lsr(self) -> int:
+        """Read the line status register; OE clears on read, as on a 16550."""
+        value = self.LSR
+        self.LSR &= ~OE
+        return value
+
+
+class Serial8051:
+    """Receive side of the 8051 serial port in mode 1: SBUF, RI, and the serial interrupt."""
+
+    def __init__(self, name: str = "") -> None:
+        self.name = name
+        self.SBUF = 0
+        self.RI = 0
+        self.REN = 1
+        self.on_interrupt: RxInterrupt | None = None
+        self.overruns = 0
+        self.framing_errors = 0
+        self.bytes_in = 0
+
+    def receive(self, t_ps: int, byte: int, flags: int) -> None:
+        if not self.REN:
+            return
+        self.bytes_in += 1
+        if flags & FE:
+            # mode 1 with SM2 = 0 still loads SBUF; RB8 (the stop bit) reads 0
+            self.framing_errors += 1
+        if self.RI:
+            self.overruns += 1  # SBUF is not reloaded while RI is set: the byte is lost
+            return
+        self.SBUF = byte
+        self.RI = 1
+        if self.on_interrupt is not None:
+            self.on_interrupt(t_ps, "RI")
+
+    def read(self) -> int:
+        """The handler's MOV A, SBUF; CLR RI."""
+        self.RI = 0
+        return self.SBUF

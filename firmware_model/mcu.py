@@ -1,0 +1,182 @@
+"""CPU timing of the two MCUs: cycle-costed handlers, interrupt latency, a busy CPU, timers.
+
+The firmware models do not interpret instructions; each handler has a cost in CPU cycles
+(from the firmware's configuration or counted from the arithmetic it performs) and the CPU
+model decides *when* it runs:
+
+* An interrupt requested at time t starts its body after the entry latency
+  (``irq_entry_cycles``), or when the handler that holds the CPU finishes (no nesting among
+  IRQs, as on an ARM7 with a plainly configured VIC and on an 8051 at one priority level).
+  A fast interrupt (FIQ) preempts an IRQ handler, which is delayed by the FIQ's length.
+* Background work (the EKF step, NMEA parsing in the main loop) runs when no handler holds
+  the CPU; handlers that arrive meanwhile lengthen it by their own duration.
+* Every start and end instant falls on an edge of the CPU's own clock, so a drifting
+  crystal moves them; load and worst interrupt latency are measured.
+
+The model is analytic: ``interrupt()`` returns the start and end instants at once, so the
+caller applies the handler's effects at those instants without an extra kernel event
+when nothing else can interleave (requests must come in time order, which the event
+kernel guarantees).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from emulator.sim.clock import ClockLike
+
+
+class McuConfigError(ValueError):
+    """A CPU timing parameter the model cannot take."""
+
+
+@dataclass
+class HandlerStats:
+    """Per-handler counters."""
+
+    calls: int = 0
+    cycles: int = 0
+    max_latency_ps: int = 0
+
+
+@dataclass
+class Cpu:
+    """Timing of one CPU on its own clock.
+
+    ``clock`` counts CPU cycles (CCLK for the ARM7; machine cycles, f_osc / 12, for the
+    8051). ``irq_entry_cycles`` is the time from the request to the first instruction of
+    the handler body when the CPU is free; ``fiq_entry_cycles`` the same for FIQ.
+    """
+
+    name: str
+    clock: ClockLike
+    irq_entry_cycles: int
+    fiq_entry_cycles: int = 0
+    #: extra entry cycles drawn uniformly from 0..entry_jitter_cycles per interrupt (the
+    #: instruction being executed when the request comes: 3..9 machine cycles on an 8051)
+    entry_jitter_cycles: int = 0
+    rng: object = None
+    busy_until_ps: int = 0  # end of the IRQ handler holding the CPU
+    fiq_busy_until_ps: int = 0
+    busy_cycles: int = 0
+    max_latency_ps: int = 0
+    handlers: dict[str, HandlerStats] = field(default_factory=dict)
+    task_busy_until_ps: int = 0
+
+    def __post_init__(self) -> None:
+        for label, v in (
+            ("irq_entry_cycles", self.irq_entry_cycles),
+            ("fiq_entry_cycles", self.fiq_entry_cycles),
+            ("entry_jitter_cycles", self.entry_jitter_cycles),
+        ):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise McuConfigError(f"CPU {self.name}: {label} must be a non-negative integer, not {v!r}")
+        if self.entry_jitter_cycles and self.rng is None:
+            raise McuConfigError(f"CPU {self.name}: interrupt entry jitter needs a random stream")
+
+    def edge_at_or_after(self, t_ps: int) -> int:
+        """Cycle number of the first CPU clock edge at or after t."""
+        return self.clock.cycles_at(t_ps - 1) + 1 if t_ps > 0 else 0
+
+    def after_cycles(self, t_ps: int, cycles: int) -> int:
+        """The instant ``cycles`` CPU cycles after the first edge at or after t."""
+        return self.clock.time_of_cycle(self.edge_at_or_after(t_ps) + cycles)
+
+    def interrupt(self, t_request_ps: int, cycles: int, name: str, *, fiq: bool = False) -> tuple[int, int]:
+        """Run a handler of ``cycles`` requested at t; returns (body start, end) in ps."""
+        if cycles < 0:
+            raise McuConfigError(f"CPU {self.name}: handler {name} cannot cost {cycles} cycles")
+        entry = self.fiq_entry_cycles if fiq else self.irq_entry_cycles
+        if self.entry_jitter_cycles:
+            entry += int(self.rng.integers(0, self.entry_jitter_cycles + 1))  # type: ignore[attr-defined]
+        begin = t_request_ps
+        if fiq:
+            if self.fiq_busy_until_ps > begin:
+                begin = self.fiq_busy_until_ps
+        elif self.busy_until_ps > begin:
+            begin = self.busy_until_ps
+        c0 = self.edge_at_or_after(begin) + entry
+        start = self.clock.time_of_cycle(c0)
+        end = self.clock.time_of_cycle(c0 + cycles)
+        if fiq:
+            self.fiq_busy_until_ps = end
+            # an IRQ handler in progress is pushed back by the FIQ's length
+            if self.busy_until_ps > t_request_ps:
+                self.busy_until_ps += end - t_request_ps
+        else:
+            self.busy_until_ps = end
+        if self.task_busy_until_ps > t_request_ps:
+            self.task_busy_until_ps += end - max(begin, t_request_ps)
+        self.busy_cycles += cycles + entry
+        latency = start - t_request_ps
+        if latency > self.max_latency_ps:
+            self.max_latency_ps = latency
+        stats = self.handlers.get(name)
+        if stats is None:
+            stats = self.handlers[name] = HandlerStats()
+        stats.calls += 1
+        stats.cycles += cycles
+        if latency > stats.max_latency_ps:
+            stats.max_latency_ps = latency
+        return start, end
+
+    def task(self, t_ready_ps: int, cycles: int, name: str) -> int:
+        """Background work of ``cycles`` ready at t; returns its end (ps), handlers known so far included."""
+        begin = max(t_ready_ps, self.task_busy_until_ps, self.busy_until_ps)
+        end = self.after_cycles(begin, cycles)
+        self.task_busy_until_ps = end
+        self.busy_cycles += cycles
+        stats = self.handlers.get(name)
+        if stats is None:
+            stats = self.handlers[name] = HandlerStats()
+        stats.calls += 1
+        stats.cycles += cycles
+        return end
+
+    def load_percent(self, elapsed_ps: int) -> float:
+        """CPU busy share over the elapsed time, percent."""
+        if elapsed_ps <= 0:
+            return 0.0
+        total = self.clock.cycles_at(elapsed_ps)
+        return 100.0 * self.busy_cycles / total if total else 0.0
+
+
+class CaptureTimer:
+    """A free-running 32-bit timer counting PCLK / (PR + 1), with capture inputs (LPC2148 T0/T1).
+
+    ``TC`` at time t is the number of prescaled PCLK edges since reset, modulo 2**32. A
+    capture latches TC at the first PCLK edge at or after the input's edge (the input is
+    synchronised to PCLK). Firmware that reads captures must handle the 32-bit wrap
+    (71.6 s at 60 MHz).
+    """
+
+    WRAP = 1 << 32
+
+    def __init__(self, pclk: ClockLike, prescale: int = 0) -> None:
+        if isinstance(prescale, bool) or not isinstance(prescale, int) or not 0 <= prescale < (1 << 32):
+            raise McuConfigError(f"Not a valid timer prescale register value: {prescale!r}")
+        self.pclk = pclk
+        self.PR = prescale
+        self.CR: dict[int, int] = {}  # capture registers CR0..CR3
+
+    def ticks_at(self, t_ps: int) -> int:
+        """Unwrapped timer count at t (what TC would hold with an infinitely wide register)."""
+        return self.pclk.cycles_at(t_ps) // (self.PR + 1)
+
+    def TC(self, t_ps: int) -> int:
+        return self.ticks_at(t_ps) % self.WRAP
+
+    def capture(self, channel: int, t_edge_ps: int) -> int:
+        """Latch TC into CR<channel> for an input edge at t; returns the latched value."""
+        c = self.pclk.cycles_at(t_edge_ps - 1) + 1 if t_edge_ps > 0 else 0
+        value = (c // (self.PR + 1)) % self.WRAP
+        self.CR[channel] = value
+        return value
+
+    def time_of_ticks(self, unwrapped_ticks: int) -> int:
+        """Global time (ps) at which the unwrapped count reaches ``unwrapped_ticks``."""
+        return self.pclk.time_of_cycle(unwrapped_ticks * (self.PR + 1))
+
+    @property
+    def nominal_tick_hz(self) -> float:
+        return float(self.pclk.nominal_hz) / (self.PR + 1)

@@ -57,7 +57,10 @@ __all__ = [
     "EkfStateError",
     "EkfStats",
     "FixOutcome",
+    "FixedKernel",
+    "FixedPointArithmetic",
     "Float64Arithmetic",
+    "Float64Kernel",
     "GpsFix",
     "NavEstimate",
     "NavigationEkf",
@@ -93,9 +96,15 @@ class Float64Arithmetic:
 
     name = "float64"
 
-    def __init__(self) -> None:
-        self.cycles = 0  # nothing is counted for the reference
-        self.saturations = 0
+    @property
+    def cycles(self) -> int:
+        """Nothing is counted for the reference: always 0."""
+        return 0
+
+    @property
+    def saturations(self) -> int:
+        """Floats do not saturate: always 0."""
+        return 0
 
     def scalar(self, value: float, q: int) -> float:
         return float(value)
@@ -874,7 +883,7 @@ class NavigationEkf(Generic[S]):
         self.config = config
         self.arithmetic = arithmetic
         self.model: SensorModel[S] = make_model(config, arithmetic, formats)
-        self.kernel: CovarianceKernel[S] = arithmetic.kernel(self.model)  # type: ignore[attr-defined]
+        self.kernel: CovarianceKernel[S] = arithmetic.kernel(self.model)
         self.stats = EkfStats()
         self._state: list[S] | None = None
         self._cov: Any = None
@@ -896,9 +905,15 @@ class NavigationEkf(Generic[S]):
         return NavigationEkf(config, Float64Arithmetic())
 
     @classmethod
-    def fixed_point(cls, config: EkfConfig, formats: QFormats | None = None) -> NavigationEkf[int]:
-        """The fixed-point filter the firmware runs (formats default to :class:`QFormats`)."""
-        return NavigationEkf(config, FixedPointArithmetic(), formats)
+    def fixed_point(
+        cls, config: EkfConfig, formats: QFormats | None = None, context: fx.FixedContext | None = None
+    ) -> NavigationEkf[int]:
+        """The fixed-point filter the firmware runs (formats default to :class:`QFormats`).
+
+        ``context`` is the FixedContext whose CycleCounter belongs to the CPU that runs the
+        filter (a fresh one if None); ``cycles`` and the per-call statistics read it.
+        """
+        return NavigationEkf(config, FixedPointArithmetic(context), formats)
 
     # ---- queries -------------------------------------------------------------------
 
@@ -915,12 +930,12 @@ class NavigationEkf(Generic[S]):
     @property
     def cycles(self) -> int:
         """ARM7 cycles spent so far by this filter's arithmetic (0 for float64)."""
-        return int(self.arithmetic.cycles)  # type: ignore[attr-defined]
+        return int(self.arithmetic.cycles)
 
     @property
     def saturations(self) -> int:
         """Saturated fixed-point results so far (0 for float64)."""
-        return int(self.arithmetic.saturations)  # type: ignore[attr-defined]
+        return int(self.arithmetic.saturations)
 
     def estimate(self) -> NavEstimate:
         """The current estimate; raises EkfStateError before initialisation."""
@@ -961,7 +976,7 @@ class NavigationEkf(Generic[S]):
                 f"time_update: set_time_s = {set_time_s!r} is not after the previous set ({self._time_s!r})"
             )
         ar = self.arithmetic
-        c0 = ar.cycles  # type: ignore[attr-defined]
+        c0 = ar.cycles
         accel, gyro = self.model.inputs(accel_mps2, gyro_rps)
         if self._state is not None:
             self._state, self._cov = self._propagate(self._state, self._cov, accel, gyro, dt_s)
@@ -970,16 +985,16 @@ class NavigationEkf(Generic[S]):
             self._history.append((self._time_s, self._state, self._cov, accel, gyro, float(dt_s)))
         st = self.stats
         st.time_updates += 1
-        spent = ar.cycles - c0  # type: ignore[attr-defined]
+        spent = ar.cycles - c0
         st.time_update_cycles_total += spent
         if spent > st.time_update_cycles_max:
             st.time_update_cycles_max = spent
         pending = self._pending
         if pending is not None and pending.valid_time_s <= self._time_s + TIME_TOLERANCE_S:
             self._pending = None
-            c1 = ar.cycles  # type: ignore[attr-defined]
+            c1 = ar.cycles
             self._fuse_in_past(pending)
-            self._account_measurement(ar.cycles - c1)  # type: ignore[attr-defined]
+            self._account_measurement(ar.cycles - c1)
 
     @staticmethod
     def _check_inputs(set_time_s: float, accel_mps2: float, gyro_rps: float, dt_s: float) -> None:
@@ -1023,14 +1038,14 @@ class NavigationEkf(Generic[S]):
         if not isinstance(fix, GpsFix):
             raise EkfInputError(f"measurement_update: {fix!r} is not a GpsFix")
         ar = self.arithmetic
-        c0 = ar.cycles  # type: ignore[attr-defined]
+        c0 = ar.cycles
         self.stats.fixes += 1
         if self.config.delay_compensation:
             outcome = self._fuse_delayed(fix)
         else:
             outcome = self._fuse_now(fix)
         if outcome.status != "pending":
-            self._account_measurement(ar.cycles - c0)  # type: ignore[attr-defined]
+            self._account_measurement(ar.cycles - c0)
         return outcome
 
     def _account_measurement(self, spent: int) -> None:

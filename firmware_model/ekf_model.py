@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Generic, Literal, Protocol, TypeVar
+from typing import Any, Generic, Literal, Protocol, TypeVar
 
 import numpy as np
 
@@ -156,6 +156,20 @@ class Arithmetic(Protocol[S]):
 
     def angle_diff(self, a: S, b: S, qo: int) -> S:
         """a − b wrapped to half a turn either side, in radians in format ``qo``."""
+        ...
+
+    @property
+    def cycles(self) -> int:
+        """ARM7 cycles charged so far (0 for an arithmetic that does not count)."""
+        ...
+
+    @property
+    def saturations(self) -> int:
+        """Saturated results so far."""
+        ...
+
+    def kernel(self, model: Any) -> Any:
+        """The covariance kernel (``ekf.CovarianceKernel``) of this arithmetic for ``model``."""
         ...
 
 

@@ -240,8 +240,8 @@ class EkfConfig:
 
     #: Innovation gate in standard deviations of the innovation.
     gate_sigma: float = 5.0
-    #: After this many consecutive rejections of one component the next innovation of that
-    #: component is accepted after inflating its state's variance (see ``docs/ekf.md``).
+    #: The ``gate_reopen_after``-th consecutive out-of-gate innovation of one component is
+    #: accepted after inflating its state's variance by r² − S (see ``docs/ekf.md``).
     gate_reopen_after: int = 3
 
     #: Fuse fixes at their validity time by rolling back and re-propagating buffered sets.

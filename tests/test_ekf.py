@@ -12,11 +12,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
+from firmware_model import arm7_costs as costs
+from firmware_model import fixedpoint as fx
 from firmware_model.ekf import (
     EkfConfig,
     EkfConfigError,
     EkfInputError,
     EkfStateError,
+    FixedPointArithmetic,
     Float64Arithmetic,
     GpsFix,
     NavigationEkf,
@@ -590,9 +593,6 @@ def test_long_gap_is_split_into_sub_steps() -> None:
 
 
 # --------------------------------------------------------------------------- fixed point
-from firmware_model import arm7_costs as costs  # noqa: E402
-from firmware_model import fixedpoint as fx  # noqa: E402
-from firmware_model.ekf import FixedPointArithmetic, ShadowedEkf  # noqa: E402
 
 #: The firmware's filter must follow its float64 reference this closely (DESIGN §6).
 FIXED_TOLERANCE = {"position_m": 0.1, "speed_mps": 0.01, "course_rad": math.radians(0.1)}

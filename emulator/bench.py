@@ -1,0 +1,521 @@
+"""The bench: builds both boards and their world from a scenario, runs them, keeps the score.
+
+Wiring (each arrow a UART wire with its own transmitter and sampling receiver)::
+
+    GPS receiver --NMEA 9600--> nav UART0        PPS line --> nav timer capture (FIQ)
+    nav UART1 --start 57600--> inertial serial   inertial serial --frames--> nav UART1
+    nav UART2 --115200--> host                   vehicle truth --> sensors --> AD7739
+
+The bench owns what no board may see: the truth. It joins each set's true sampling
+instants (AD7739 conversion centroids, from the inertial board) with the time the
+navigation firmware assigned to it (what it sends to the host) by sequence number, and
+measures the start latency from each PPS edge to the inertial board's start handler.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from fractions import Fraction
+
+import numpy as np
+
+from emulator.hw import sensors as sensors_mod
+from emulator.hw import vehicle as veh
+from emulator.hw.ad7739 import AD7739
+from emulator.hw.gps import GpsConfig, GpsFix, GpsReceiver
+from emulator.hw.lines import DigitalLine
+from emulator.hw.serial_port import Serial8051, Uart16550
+from emulator.hw.uart import BaudGenerator, FrameFormat, UartReceiver, UartTransmitter, Wire, i8051_mode1_baud, lpc_baud
+from emulator.schema import Scenario
+from emulator.sim.clock import CrystalCut, QuartzClock, TemperatureProfile
+from emulator.sim.kernel import Kernel
+from emulator.sim.rng import RandomStreams
+from emulator.sim.time import PS_PER_MS, PS_PER_S, PS_PER_US, seconds
+from firmware_model.inertial import InertialFirmware, InertialFirmwareConfig, SetRecord, nominal_window_offsets_ps
+from firmware_model.mcu import CaptureTimer, Cpu
+from firmware_model.nav import AssignedSet, NavFirmware, NavFirmwareConfig, NavFix
+
+GPS_UART_HZ = 1_843_200  # the receiver's UART clock (a TCXO); divides to every NMEA baud
+
+
+# --------------------------------------------------------------------------- building blocks
+
+
+def make_clock(name: str, cfg, board_temperature: TemperatureProfile, rng: np.random.Generator) -> QuartzClock:
+    """A crystal from a [clocks.X] table."""
+    temp = cfg.temperature_c
+    if temp == "board":
+        profile = board_temperature
+    else:
+        profile = TemperatureProfile(temp if isinstance(temp, (int, float)) else list(temp))
+    phase_draw = float(rng.random())  # drawn always, so 'random' or not leaves wander alone
+    phase = phase_draw if cfg.initial_phase == "random" else float(cfg.initial_phase)
+    return QuartzClock(
+        name,
+        Fraction(cfg.nominal_hz).limit_denominator(1000),
+        offset_ppm=cfg.ppm,
+        cut=CrystalCut(cfg.cut, cut_angle_error_deg=cfg.cut_angle_error_deg),
+        temperature=profile,
+        aging_ppm_per_year=cfg.aging_ppm_per_year,
+        wander_ppm_per_sqrt_s=cfg.wander_ppm_per_sqrt_s,
+        rng=rng,
+        initial_phase=Fraction(phase).limit_denominator(10**9) % 1,
+    )
+
+
+def lpc_divisors(pclk_hz: float, baud: int) -> tuple[int, int, int]:
+    """DL, DIVADDVAL, MULVAL closest to ``baud`` (the LPC user manual's search, exhaustively)."""
+    best = None
+    for mul in range(1, 16):
+        for div in range(0, mul):
+            dl = round(pclk_hz / (16 * baud * (1 + div / mul)))
+            if not 1 <= dl <= 0xFFFF:
+                continue
+            err = abs(pclk_hz / (16 * dl * (1 + div / mul)) / baud - 1)
+            key = (round(err, 9), div, mul)
+            if best is None or key < best[0]:
+                best = (key, (dl, div, mul))
+    assert best is not None
+    return best[1]
+
+
+def board_temperature(s: Scenario) -> TemperatureProfile:
+    t = s.vehicle.temperature_c
+    return TemperatureProfile(t if isinstance(t, (int, float)) else list(t))
+
+
+def make_trajectory(s: Scenario) -> veh.Trajectory:
+    v = s.vehicle
+    if v.track == "stadium":
+        return veh.stadium(
+            straight_m=v.straight_m,
+            radius_m=v.radius_m,
+            direction="cw" if v.direction == "clockwise" else "ccw",
+            speeds_mps=tuple(v.speeds_mps),
+            start_delay_s=v.start_delay_s,
+            max_accel_mps2=v.accel_mps2,
+        )
+    segs: list[object] = []
+    for seg in v.segments:
+        kind = type(seg).KIND
+        if kind == "straight":
+            segs.append(veh.Straight(seg.length_m, grade_rad=math.radians(v.grade_deg)))
+        elif kind == "arc":
+            segs.append(veh.Arc(seg.radius_m, math.radians(seg.angle_deg), seg.turn, grade_rad=math.radians(v.grade_deg)))
+        elif kind == "stop":
+            segs.append(veh.Stop(seg.duration_s))
+        elif kind == "speed":
+            segs.append(veh.SpeedChange(seg.speed_mps, max_accel_mps2=seg.accel_mps2))
+    return veh.trajectory_from_segments(segs, start_course_rad=math.radians(v.heading_deg))
+
+
+def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Generator) -> sensors_mod.InertialFrontEnd:
+    a = s.sensors.accelerometer
+    g = s.sensors.gyro
+    accel = sensors_mod.LIS3L02AS4(
+        vdd_v=a.vdd_v,
+        bias_g=tuple(b * 1e-3 + a.warmup_c2_mg * 1e-3 for b in a.bias_mg),
+        scale_error=tuple(e * 1e-6 for e in a.scale_error_ppm),
+        noise_density_g_per_rthz=a.noise_ug_per_rthz * 1e-6,
+        zero_g_tc_g_per_c=tuple(c * 1e-3 for c in a.tempco_bias_mg_per_c),
+        sensitivity_tc_per_c=(a.tempco_scale_ppm_per_c * 1e-6,) * 3,
+        reference_temp_c=a.reference_c,
+        load_c_f=1.0 / (2 * math.pi * 110e3 * a.bandwidth_hz),
+        warmup_tau_s=a.warmup_tau_s,
+        warmup_c1_g=(a.warmup_c1_mg * 1e-3,) * 3,
+    ) if "warmup_c1_g" in sensors_mod.LIS3L02AS4.__dataclass_fields__ else sensors_mod.LIS3L02AS4(
+        vdd_v=a.vdd_v,
+        bias_g=tuple(b * 1e-3 + a.warmup_c2_mg * 1e-3 for b in a.bias_mg),
+        scale_error=tuple(e * 1e-6 for e in a.scale_error_ppm),
+        noise_density_g_per_rthz=a.noise_ug_per_rthz * 1e-6,
+        reference_temp_c=a.reference_c,
+        load_c_f=1.0 / (2 * math.pi * 110e3 * a.bandwidth_hz),
+        warmup_tau_s=a.warmup_tau_s,
+    )
+    gyro_kwargs = dict(
+        sensitivity_v_per_dps=g.sensitivity_mv_per_dps * 1e-3,
+        bias_dps=g.bias_dps + g.warmup_c2_dps,
+        scale_error=g.scale_error_ppm * 1e-6,
+        noise_density_dps_per_rthz=g.noise_dps_per_rthz,
+        filter_c_f=1.0 / (2 * math.pi * 180e3 * g.bandwidth_hz),
+        g_sensitivity_dps_per_g=(g.g_sensitivity_dps_per_g,) * 3,
+        null_tc_dps_per_c=g.tempco_dps_per_c,
+        reference_temp_c=g.reference_c,
+        turn_on_sigma_dps=g.turn_on_sigma_dps,
+        warmup_tau_s=g.warmup_tau_s,
+        mounting="+z" if g.mounting_sign > 0 else "-z",
+    )
+    fields = sensors_mod.ADXRS150.__dataclass_fields__
+    for name, value in (("warmup_c1_dps", g.warmup_c1_dps),):
+        if name in fields:
+            gyro_kwargs[name] = value
+    gyro = sensors_mod.ADXRS150(**gyro_kwargs)
+    mis = s.vehicle.misalignment_deg
+    install = veh.BoardInstallation(
+        yaw_misalignment_rad=math.radians(mis[0]) if len(mis) > 0 else 0.0,
+        pitch_misalignment_rad=math.radians(mis[1]) if len(mis) > 1 else 0.0,
+        roll_misalignment_rad=math.radians(mis[2]) if len(mis) > 2 else 0.0,
+        temperature=board_temperature(s),
+    )
+    return sensors_mod.InertialFrontEnd(trajectory, rng, accelerometer=accel, gyro=gyro, installation=install)
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+@dataclass
+class RunningStats:
+    """min, max, sum, sum of squares, count, last: constant memory."""
+
+    n: int = 0
+    total: float = 0.0
+    sq: float = 0.0
+    lo: float = math.inf
+    hi: float = -math.inf
+    last: float = 0.0
+    max_abs: float = 0.0
+
+    def add(self, x: float) -> None:
+        self.n += 1
+        self.total += x
+        self.sq += x * x
+        self.last = x
+        if x < self.lo:
+            self.lo = x
+        if x > self.hi:
+            self.hi = x
+        if abs(x) > self.max_abs:
+            self.max_abs = abs(x)
+
+    @property
+    def mean(self) -> float:
+        return self.total / self.n if self.n else 0.0
+
+    @property
+    def rms(self) -> float:
+        return math.sqrt(self.sq / self.n) if self.n else 0.0
+
+
+@dataclass
+class SyncMetric:
+    """Assigned - true, per set and channel, joined by sequence number."""
+
+    truth: dict[int, SetRecord] = field(default_factory=dict)
+    assigned: dict[int, AssignedSet] = field(default_factory=dict)
+    error_us: RunningStats = field(default_factory=RunningStats)
+    per_channel_us: list[RunningStats] = field(default_factory=lambda: [RunningStats() for _ in range(4)])
+    sets_total: int = 0
+    listeners: list[Callable[[SetRecord, AssignedSet, tuple[float, ...]], None]] = field(default_factory=list)
+
+    def add_truth(self, rec: SetRecord) -> None:
+        self.truth[rec.sequence] = rec
+        self._join(rec.sequence)
+
+    def add_assigned(self, rec: AssignedSet) -> None:
+        self.assigned[rec.sequence] = rec
+        self._join(rec.sequence)
+
+    def _join(self, seq: int) -> None:
+        t = self.truth.get(seq)
+        a = self.assigned.get(seq)
+        if t is None or a is None:
+            return
+        del self.truth[seq]
+        del self.assigned[seq]
+        errs = tuple((a.assigned_ps[c] - t.centroids_ps[c]) / PS_PER_US for c in range(4))
+        self.sets_total += 1
+        self.error_us.add(errs[0])
+        for c in range(4):
+            self.per_channel_us[c].add(errs[c])
+        for listener in self.listeners:
+            listener(t, a, errs)
+        # anything much older can no longer be joined (lost on the link)
+        if len(self.truth) > 64:
+            for k in sorted(self.truth)[:-32]:
+                del self.truth[k]
+
+
+# --------------------------------------------------------------------------- the bench
+
+
+class Bench:
+    """Both boards, the GPS receiver and the vehicle, wired as on the real system."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        s = self.scenario = scenario
+        self.kernel = k = Kernel()
+        self.duration_ps = seconds(s.run.duration_s, "nearest")
+        streams = self.streams = RandomStreams(s.run.seed)
+        temp = board_temperature(s)
+        self.nav_xtal = make_clock("nav", s.clocks.nav, temp, streams.stream("clock.nav"))
+        self.inertial_xtal = make_clock("inertial", s.clocks.inertial, temp, streams.stream("clock.inertial"))
+        self.adc_xtal = make_clock("adc", s.clocks.adc, temp, streams.stream("clock.adc"))
+        self.cclk = self.nav_xtal.derive("cclk", mul=s.nav.cclk_multiplier)
+        self.pclk = self.cclk.derive("pclk", div=s.nav.pclk_divider)
+        self.machine = self.inertial_xtal.derive("machine", div=s.inertial_board.clocks_per_machine_cycle)
+        self.gps_uart_clock = QuartzClock("gps-uart", GPS_UART_HZ)
+
+        # the world
+        self.trajectory = make_trajectory(s)
+        self.origin = veh.GeodeticOrigin(s.vehicle.origin_lat_deg, s.vehicle.origin_lon_deg, s.vehicle.origin_alt_m)
+        self.front_end = make_front_end(s, self.trajectory, streams.stream("sensors"))
+        self.adc = AD7739(self.adc_xtal, self.front_end.mean_input_v, streams.stream("adc"), s.adc.noise_uv_rms, s.adc.reference_v)
+
+        fmt = FrameFormat(s.link.data_bits, s.link.parity, s.link.stop_bits)
+        pclk_hz = float(self.pclk.nominal_hz)
+        # inertial link, both directions
+        self.up_wire = Wire("link.inertial-to-nav", streams.stream("wire.up"))
+        self.down_wire = Wire("link.nav-to-inertial", streams.stream("wire.down"))
+        if s.link.bit_error_rate:
+            self.up_wire.set_faults(bit_error_rate=s.link.bit_error_rate)
+            self.down_wire.set_faults(bit_error_rate=s.link.bit_error_rate)
+        inertial_baud = i8051_mode1_baud(self.inertial_xtal, s.link.inertial_th1, s.link.inertial_smod, "inertial")
+        nav_link_baud = lpc_baud(self.pclk, s.link.nav_dl, s.link.nav_divaddval, s.link.nav_mulval, "nav.uart1")
+        self.inertial_tx = UartTransmitter(k, inertial_baud, fmt, self.up_wire, "inertial.tx")
+        self.nav_link_tx = UartTransmitter(k, nav_link_baud, fmt, self.down_wire, "nav.uart1.tx")
+        self.inertial_serial = Serial8051("inertial.serial")
+        self.inertial_rx = UartReceiver(k, inertial_baud, fmt, self.down_wire, self.inertial_serial.receive, "inertial.rx")
+        self.nav_link_uart = Uart16550(k, nav_link_baud, fmt, trigger_level=s.link.rx_trigger_level, name="nav.uart1")
+        self.nav_link_rx = UartReceiver(k, nav_link_baud, fmt, self.up_wire, self.nav_link_uart.receive, "nav.uart1.rx")
+
+        # GPS: receiver UART to nav UART0
+        nmea_fmt = FrameFormat()
+        self.gps_wire = Wire("gps.nmea", streams.stream("wire.gps"))
+        gps_baud = BaudGenerator(self.gps_uart_clock, Fraction(GPS_UART_HZ, 16 * s.gps.baud), "gps")
+        self.gps_tx = UartTransmitter(k, gps_baud, nmea_fmt, self.gps_wire, "gps.tx")
+        dl, da, mu = lpc_divisors(pclk_hz, s.gps.baud)
+        nav_gps_baud = lpc_baud(self.pclk, dl, da, mu, "nav.uart0")
+        self.nav_gps_uart = Uart16550(k, nav_gps_baud, nmea_fmt, trigger_level=1, name="nav.uart0")
+        self.nav_gps_rx = UartReceiver(k, nav_gps_baud, nmea_fmt, self.gps_wire, self.nav_gps_uart.receive, "nav.uart0.rx")
+        self.pps = DigitalLine("pps")
+        g = s.gps
+        self.gps = GpsReceiver(
+            k, self.trajectory, self.origin,
+            GpsConfig(
+                start_utc=g.start_utc, latency_min_ms=g.latency_min_ms, latency_max_ms=g.latency_max_ms,
+                sentences=tuple(g.sentences), talker=g.talker, pps_width_ms=g.pps_width_ms,
+                pps_jitter_ns=g.pps_jitter_ns, position_noise_m=g.position_noise_m,
+                gauss_markov_sigma_m=g.gauss_markov_sigma_m, gauss_markov_tau_s=g.gauss_markov_tau_s,
+                speed_noise_mps=g.speed_noise_mps, course_noise_deg=g.course_noise_deg,
+                min_speed_for_course_mps=g.min_speed_for_course_mps, static_hold=g.static_hold,
+                velocity_lag_s=g.velocity_lag_s, outages=tuple(tuple(o) for o in g.outages),
+                pps_during_outage=g.pps_during_outage, satellites=g.satellites, hdop=g.hdop,
+            ),
+            streams.stream("gps"), self.gps_tx, self.pps,
+        )
+
+        # host port (UART2): transmit side; the host PC reads it
+        self.host_wire = Wire("host", streams.stream("wire.host"))
+        hdl, hda, hmu = lpc_divisors(pclk_hz, s.host.baud)
+        self.host_baud = lpc_baud(self.pclk, hdl, hda, hmu, "nav.uart2")
+        self.host_tx = UartTransmitter(k, self.host_baud, FrameFormat(), self.host_wire, "nav.uart2.tx")
+
+        # the inertial board
+        ib = s.inertial_board
+        ranges = {"+-1.25": 0b000, "0-1.25": 0b001, "+-0.625": 0b010, "0-0.625": 0b011, "+-2.5": 0b100, "0-2.5": 0b101}
+        rng_bits = tuple(ranges.get(r, 0b000) if isinstance(r, str) else int(r) for r in s.adc.ranges)
+        if len(rng_bits) < 4:
+            rng_bits = (0b000, 0b000, 0b000, 0b100)
+        self.inertial_cfg = InertialFirmwareConfig(
+            sync_mode=s.sync.mode,
+            sets_per_cycle=ib.sets_per_cycle,
+            timer_tick_machine_cycles=ib.timer_tick_machine_cycles,
+            ticks_per_set=ib.ticks_per_set,
+            free_run_guard_ps=seconds(s.sync.free_run_guard_ms / 1000, "nearest"),
+            mid_cycle_rule=s.sync.mid_cycle_rule,
+            irq_entry_min_machine_cycles=ib.irq_entry_min_machine_cycles,
+            irq_entry_max_machine_cycles=ib.irq_entry_max_machine_cycles,
+            spi_machine_cycles_per_bit=ib.spi_machine_cycles_per_bit,
+            start_isr_machine_cycles=ib.start_isr_machine_cycles,
+            set_overhead_machine_cycles=ib.set_overhead_machine_cycles,
+            tx_isr_machine_cycles=ib.tx_isr_machine_cycles,
+            fw=s.adc.fw, chop=s.adc.chop, ranges=rng_bits[:4],  # type: ignore[arg-type]
+            rdyfn=1, clamp=s.adc.clamp, resolution_bits=s.adc.resolution_bits,
+        )
+        self.inertial = InertialFirmware(
+            k, self.machine, self.inertial_serial, self.inertial_tx, self.adc, self.inertial_cfg,
+            streams.stream("inertial.firmware"),
+        )
+
+        # the navigation board
+        self.nav_cpu = Cpu("nav", self.cclk, irq_entry_cycles=s.nav.irq_entry_cycles, fiq_entry_cycles=max(0, s.nav.irq_entry_cycles // 2))
+        self.timer = CaptureTimer(self.pclk, prescale=s.nav.timer_prescaler - 1)
+        self.nav_cfg = self._nav_config(inertial_baud, nav_link_baud)
+        self.nav = NavFirmware(
+            k, self.nav_cpu, self.timer, self.nav_link_tx, self.nav_link_uart, self.nav_gps_uart, self.origin, self.nav_cfg,
+        )
+        self.pps.listeners.append(self.nav.pps_edge)
+
+        # metrics
+        self.notes: list[str] = []
+        self.sync = SyncMetric()
+        self.frames_completed = 0
+        self._frames_total = 0
+        self._recent_frame_ends: list[int] = []
+        self.inertial.on_set = self._set_sent
+        self.nav.on_set.append(self.sync.add_assigned)
+        self.latency_us = RunningStats()
+        self._pps_times: list[int] = []
+        self.pps.listeners.append(self._pps_seen)
+        self.cycle_starts = 0
+        self.fixes: list[NavFix] = []
+        self.gps_fix_count = 0
+        self.gps.fix_listeners.append(self._gps_fix)
+        self.nav.on_fix.append(self._nav_fix)
+        self._hook_cycle_starts()
+
+    # ------------------------------------------------------------------ configuration the firmware knows
+
+    def _nav_config(self, inertial_baud: BaudGenerator, nav_link_baud: BaudGenerator) -> NavFirmwareConfig:
+        s = self.scenario
+        ib = s.inertial_board
+        cclk_hz = Fraction(self.cclk.nominal_hz)
+        machine_hz = Fraction(self.machine.nominal_hz)
+        bit = Fraction(PS_PER_S) / nav_link_baud.nominal_baud
+        tick_rx = Fraction(PS_PER_S) / (16 * inertial_baud.nominal_baud)
+        mean_entry_mc = Fraction(ib.irq_entry_min_machine_cycles + ib.irq_entry_max_machine_cycles, 2)
+        fiq_entry = max(0, s.nav.irq_entry_cycles // 2)
+        start_write_cycles = 20
+        # L_nom = FIQ entry + the handler's cycles to the THR write + mean wait for the bit clock
+        # (half a bit) + 9.5 bits to mid-stop + mean detection delay (half a tick) + the inertial
+        # serial interrupt's mean entry
+        l_nom = (
+            Fraction(fiq_entry + start_write_cycles) / cclk_hz * PS_PER_S
+            + bit / 2
+            + bit * Fraction(19, 2)
+            + tick_rx / 2
+            + mean_entry_mc / machine_hz * PS_PER_S
+        )
+        if s.sync.start_latency_nominal_us is not None:
+            l_nom = Fraction(s.sync.start_latency_nominal_us) * PS_PER_US
+        offsets = nominal_window_offsets_ps(self.inertial_cfg, machine_hz, Fraction(self.adc_xtal.nominal_hz))
+        period = Fraction(self.inertial_cfg.set_period_machine_cycles) / machine_hz * PS_PER_S
+        timer_entry = mean_entry_mc / machine_hz * PS_PER_S
+        # pps-timestamp: from a set's first instruction to the nav receive handler of its last byte
+        from firmware_model.inertial import ADC_CHANNELS
+        from emulator.hw.ad7739 import conversion_cycles
+
+        cfg = self.inertial_cfg
+        spb = cfg.spi_machine_cycles_per_bit
+        conv = Fraction(conversion_cycles(cfg.chop, cfg.fw)) / Fraction(self.adc_xtal.nominal_hz) * PS_PER_S
+        width = 3 if cfg.resolution_bits == 24 else 2
+        mc = Fraction(PS_PER_S) / machine_hz
+        inertial_part = (
+            16 * spb * mc + Fraction(1, 2) / Fraction(self.adc_xtal.nominal_hz) * PS_PER_S
+            + len(ADC_CHANNELS) * conv
+            + mean_entry_mc * mc
+            + (len(ADC_CHANNELS) * 8 * (1 + width) + 32) * spb * mc
+            + cfg.set_overhead_machine_cycles * mc
+        )
+        from protocol.inertial import FRAME_LENGTH
+
+        link_part = bit / 2 + (FRAME_LENGTH - 1) * 10 * bit + bit * Fraction(19, 2) + tick_rx / 2
+        nav_part = Fraction(s.nav.irq_entry_cycles) / cclk_hz * PS_PER_S
+        pipeline = inertial_part + link_part + nav_part
+        return NavFirmwareConfig(
+            sync_mode=s.sync.mode,
+            irq_entry_cycles=s.nav.irq_entry_cycles,
+            fiq_entry_cycles=fiq_entry,
+            pps_handler_cycles=s.nav.pps_handler_cycles,
+            start_write_cycles=start_write_cycles,
+            uart_rx_handler_cycles=s.nav.uart_rx_handler_cycles,
+            uart_rx_cycles_per_byte=s.nav.uart_rx_cycles_per_byte,
+            nmea_cycles_per_byte=s.nav.nmea_cycles_per_byte,
+            frame_handler_cycles=s.nav.frame_handler_cycles,
+            host_tx_cycles_per_byte=s.nav.host_tx_cycles_per_byte,
+            set_period_ps=round(period),
+            sets_per_cycle=ib.sets_per_cycle,
+            guard_ps=self.inertial_cfg.free_run_guard_ps,
+            start_latency_nominal_ps=round(l_nom),
+            timer_entry_nominal_ps=round(timer_entry),
+            window_offsets_ps=offsets,  # type: ignore[arg-type]
+            pipeline_delay_ps=round(pipeline),
+            start_utc=s.gps.start_utc,
+        )
+
+    # ------------------------------------------------------------------ hooks
+
+    def _pps_seen(self, t_ps: int, level: int) -> None:
+        if level:
+            self._pps_times.append(t_ps)
+            if len(self._pps_times) > 8:
+                del self._pps_times[:4]
+
+    def _hook_cycle_starts(self) -> None:
+        inertial = self.inertial
+        original = inertial._begin_cycle
+
+        def begin_cycle(t_start_ps: int) -> None:
+            # start latency: the PPS edge that caused this start -> the start handler
+            self.cycle_starts += 1
+            if self._pps_times:
+                latency = t_start_ps - self._pps_times[-1]
+                if 0 < latency < PS_PER_S // 2:
+                    self.latency_us.add(latency / PS_PER_US)
+            original(t_start_ps)
+
+        inertial._begin_cycle = begin_cycle  # type: ignore[method-assign]
+
+    def _set_sent(self, rec: SetRecord) -> None:
+        self._frames_total += 1
+        self._recent_frame_ends.append(rec.frame_end_ps)
+        if len(self._recent_frame_ends) > 64:
+            del self._recent_frame_ends[:32]
+        self.sync.add_truth(rec)
+
+    def _gps_fix(self, fix: GpsFix) -> None:
+        self.gps_fix_count += fix.valid
+
+    def _nav_fix(self, fix: NavFix) -> None:
+        pass
+
+    # ------------------------------------------------------------------ running
+
+    def start(self) -> None:
+        self.inertial.power_on(0, already_running=True)
+        self.gps.start(self.duration_ps)
+
+    def run(self, until_ps: int | None = None) -> None:
+        self.kernel.run(until=self.duration_ps if until_ps is None else until_ps)
+
+    def finish(self, elapsed_ps: int) -> None:
+        """Close the books at ``elapsed_ps``: frames still on the wire were not sent yet."""
+        unfinished = sum(1 for e in self._recent_frame_ends if e > elapsed_ps)
+        self.frames_completed = self._frames_total - unfinished
+
+    # ------------------------------------------------------------------ outputs
+
+    def attach_timeseries(self, series) -> None:  # noqa: ANN001 - emulator.outputs.timeseries.TimeSeries
+        """Stream the per-set sync metric and the GPS fixes into CSV files."""
+        sync_csv = series.open(
+            "sync",
+            ["sequence", "cycle", "set_index", "flags", "true_s", "assigned_s",
+             "error_us_ch0", "error_us_ch1", "error_us_ch2", "error_us_ch3"],
+            decimate=True,
+        )
+
+        def on_join(t: SetRecord, a: AssignedSet, errs: tuple[float, ...]) -> None:
+            sync_csv.write([t.sequence, t.frame.cycle, t.frame.set_index, int(t.frame.flags),
+                            t.centroids_ps[0] / PS_PER_S, a.assigned_ps[0] / PS_PER_S, *errs])
+
+        self.sync.listeners.append(on_join)
+        gps_csv = series.open(
+            "gps",
+            ["epoch", "t_s", "valid", "north_m", "east_m", "speed_mps", "course_deg",
+             "true_north_m", "true_east_m", "true_speed_mps", "true_course_deg", "pps_t_s"],
+        )
+
+        def on_fix(f: GpsFix) -> None:
+            gps_csv.write([f.epoch, f.epoch_ps / PS_PER_S, f.valid, f.north_m, f.east_m, f.speed_mps,
+                           f.course_deg, f.true_north_m, f.true_east_m, f.true_speed_mps, f.true_course_deg,
+                           None if f.pps_ps is None else f.pps_ps / PS_PER_S])
+
+        self.gps.fix_listeners.append(on_fix)
+
+    def ekf_summary(self) -> dict | None:
+        return None
+
+    def fault_summary(self) -> list:
+        return []

@@ -1,0 +1,258 @@
+"""The ``insfil`` command (CONTRACT.md): run, validate, list, compare-sync, nmea.
+
+Exit codes: 0 success; 2 bad input (one line on stderr naming file, key path, value and
+what is allowed; no traceback); 1 internal error; 130 after SIGINT and 143 after SIGTERM
+(the outputs written so far stay valid).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from emulator import __version__
+from emulator.errors import EmulatorError, ScenarioError
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_BAD_INPUT = 2
+DEFAULT_SCENARIO = "stadium_paper"
+
+
+class UsageError(EmulatorError, ValueError):
+    """A command line the tool cannot act on (bad --out, a missing argument...)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with exit code 2 and a one-line message for bad usage."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"insfil: {message}\n")
+
+
+def _add_scenario_options(p: argparse.ArgumentParser, *, optional_scenario: bool = True) -> None:
+    if optional_scenario:
+        p.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                       help=f"scenario file (TOML) or bundled scenario name (default: {DEFAULT_SCENARIO})")
+    else:
+        p.add_argument("scenario", help="scenario file (TOML) or bundled scenario name")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. --set run.duration_s=20 (VALUE is TOML, else a string)")
+    p.add_argument("--seed", type=int, default=None, help="override run.seed")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="insfil",
+        description="Firmware-in-the-loop emulator of a two-board GPS-aided INS (inertial board + ARM7 navigation board).",
+    )
+    parser.add_argument("--version", action="version", version=f"insfil {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("run", help="run a scenario and write its outputs",
+                       description="Run a scenario; writes summary.json, run_info.json, scenario.resolved.toml, "
+                                   "timeseries/*.csv and (with matplotlib) plots/*.png to --out.")
+    _add_scenario_options(p)
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: runs/<scenario>-<timestamp>/)")
+    p.add_argument("--trace", action="store_true", help="also write trace.vcd (sets run.trace)")
+    p.add_argument("--no-plots", action="store_true", help="do not write plots")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--force", action="store_true", help="write into an existing non-empty directory that is not an insfil output")
+
+    p = sub.add_parser("validate", help="check scenario files; prints nothing but errors",
+                       description="Check scenario files. Prints nothing but errors; exit 0 (all valid) or 2.")
+    p.add_argument("scenarios", nargs="+", help="scenario files or bundled names")
+
+    sub.add_parser("list", help="bundled scenarios, one line each", description="List the bundled scenarios.")
+
+    p = sub.add_parser("compare-sync", help="the same scenario under every sync mode, same seed",
+                       description="Run the scenario once per sync mode with the same seed; print a table "
+                                   "and, with --out, write compare.json.")
+    _add_scenario_options(p)
+    p.add_argument("--out", type=Path, default=None, help="directory for compare.json and one run per mode")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+    p = sub.add_parser("nmea", help="write the emulated receiver's NMEA byte stream",
+                       description="Write the emulated GPS receiver's byte stream as an NMEA log (gpsfake can replay it).")
+    _add_scenario_options(p)
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
+    p.add_argument("--out", type=Path, default=None, metavar="FILE", help="output file (default: stdout)")
+    return parser
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _load(args: argparse.Namespace, extra: Sequence[str] = ()):
+    from emulator.scenario import load_scenario
+
+    return load_scenario(args.scenario, [*args.overrides, *extra], seed=args.seed)
+
+
+def _check_out_dir(out: Path, force: bool) -> None:
+    from emulator.run import OUTPUT_MARKER
+
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (out / OUTPUT_MARKER).exists() and not force:
+        raise UsageError(f"--out {out}: directory is not empty and is not an insfil output directory; use --force to write into it")
+
+
+def _default_out(name: str) -> Path:
+    return Path("runs") / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+class ProgressLine:
+    """Simulated time, real-time factor and ETA on stderr, for runs longer than 2 s on a terminal."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.shown = False
+        self._last = 0.0
+
+    def __call__(self, sim_s: float, total_s: float, wall_s: float) -> None:
+        if not self.enabled or wall_s < 2.0 or wall_s - self._last < 0.2:
+            return
+        self._last = wall_s
+        rtf = sim_s / wall_s if wall_s > 0 else 0.0
+        eta = (total_s - sim_s) / rtf if rtf > 0 else 0.0
+        sys.stderr.write(f"\r  {sim_s:8.1f} / {total_s:.1f} s simulated   {rtf:7.1f}x real time   ETA {eta:5.1f} s ")
+        sys.stderr.flush()
+        self.shown = True
+
+    def done(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from emulator.run import execute
+
+    extra = ["run.trace=true"] if args.trace else []
+    scenario = _load(args, extra)
+    out = args.out if args.out is not None else _default_out(scenario.name)
+    _check_out_dir(out, args.force)
+    progress = ProgressLine(not args.quiet)
+    try:
+        result = execute(scenario, out, progress=progress, handle_signals=True, plots=not args.no_plots)
+    finally:
+        progress.done()
+    if not args.quiet:
+        s = result.summary
+        print(f"{out}: {s['status']}, {s['duration_s']:g} s simulated in {result.wall_s:.2f} s "
+              f"({s['duration_s'] / max(result.wall_s, 1e-9):.0f}x), sync error max {s['sync']['error_us']['max_abs']:.1f} us")
+    return EXIT_OK
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from emulator.scenario import load_scenario
+
+    bad = 0
+    for src in args.scenarios:
+        try:
+            load_scenario(src)
+        except ScenarioError as exc:
+            print(str(exc), file=sys.stderr)
+            bad += 1
+    return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from emulator.scenario import list_bundled
+
+    entries = list_bundled()
+    width = max((len(n) for n, _ in entries), default=0)
+    for name, description in entries:
+        print(f"{name:{width}s}  {description}")
+    return EXIT_OK
+
+
+def cmd_compare_sync(args: argparse.Namespace) -> int:
+    from firmware_model.nav import SYNC_MODES
+    from emulator.run import execute, write_json
+
+    base = _load(args)
+    blocks: dict[str, dict] = {}
+    progress = ProgressLine(not args.quiet)
+    if args.out is not None:
+        _check_out_dir(args.out, True)
+        args.out.mkdir(parents=True, exist_ok=True)
+    try:
+        for mode in SYNC_MODES:
+            scenario = _load(args, [f"sync.mode={mode}"])
+            out = args.out / mode if args.out is not None else None
+            result = execute(scenario, out, progress=progress, handle_signals=True, plots=False)
+            blocks[mode] = result.summary["sync"]
+    finally:
+        progress.done()
+    print(f"{'mode':14s} {'max |error| us':>15s} {'rms us':>10s} {'final us':>10s} {'sets':>7s} {'lost':>5s}")
+    for mode, b in blocks.items():
+        e = b["error_us"]
+        print(f"{mode:14s} {e['max_abs']:15.3f} {e['rms']:10.3f} {e['final']:10.3f} {b['sets_total']:7d} {b['sets_lost']:5d}")
+    if args.out is not None:
+        write_json(args.out / "compare.json", {"scenario": base.name, "seed": base.run.seed, "modes": blocks})
+        try:
+            from emulator.outputs import plots as plot_mod
+        except ImportError:
+            pass
+        else:
+            plot_mod.write_compare_plot(args.out, list(blocks))
+    return EXIT_OK
+
+
+def cmd_nmea(args: argparse.Namespace) -> int:
+    from emulator.nmea_log import write_nmea_log
+
+    extra = [] if args.duration is None else [f"run.duration_s={args.duration}"]
+    scenario = _load(args, extra)
+    if args.out is None:
+        write_nmea_log(scenario, sys.stdout.buffer)
+        sys.stdout.flush()
+    else:
+        with open(args.out, "wb") as fh:
+            write_nmea_log(scenario, fh)
+    return EXIT_OK
+
+
+COMMANDS = {"run": cmd_run, "validate": cmd_validate, "list": cmd_list, "compare-sync": cmd_compare_sync, "nmea": cmd_nmea}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:
+        argv = ["run"]
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["run", *argv])
+    try:
+        return COMMANDS[args.command](args)
+    except (ScenarioError, UsageError) as exc:
+        print(f"insfil: {exc}" if isinstance(exc, UsageError) else str(exc), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return EXIT_OK
+    except Exception as exc:  # noqa: BLE001 - the one place that turns any bug into exit 1
+        from emulator.run import Interrupted
+
+        if isinstance(exc, Interrupted):
+            return 130 if exc.signum == 2 else 143
+        import traceback
+
+        traceback.print_exc()
+        print(f"insfil: internal error: {exc}", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

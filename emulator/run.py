@@ -1,0 +1,239 @@
+"""One run of a scenario: the bench, its outputs, the summary (the Python API lives here too).
+
+``execute(scenario, out_dir)`` is what ``insfil run`` does; :func:`run_scenario` is the
+same for users' scripts and notebooks::
+
+    from emulator.run import run_scenario
+    result = run_scenario("stadium_paper", overrides=["run.duration_s=20"], out_dir="out")
+    result.summary["sync"]["error_us"]["max_abs"]
+    result.timeseries("sync")["error_us_ch0"]        # numpy array
+
+Determinism: summary.json and the time series depend only on the scenario and its seed;
+wall-clock facts go to run_info.json alone.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from emulator import __version__
+from emulator.bench import Bench
+from emulator.outputs.timeseries import TimeSeries
+from emulator.scenario import load_scenario, write_resolved
+from emulator.schema import Scenario
+from emulator.sim.time import PS_PER_S, PS_PER_US
+
+OUTPUT_MARKER = ".insfil-output"
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived during a run; ``signum`` says which."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"interrupted by signal {signum}")
+        self.signum = signum
+
+
+def _r(x: float, nd: int = 6) -> float:
+    """Round for the summary (stable text across platforms)."""
+    if x is None or not math.isfinite(x):
+        return 0.0
+    return round(float(x), nd)
+
+
+def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
+    s = bench.scenario
+    nav = bench.nav
+    c = nav.counters
+    inertial = bench.inertial
+    link_baud_nav = float(bench.nav_link_tx.baud.nominal_baud)
+    link_baud_inertial = float(bench.inertial_tx.baud.nominal_baud)
+    bits = bench.nav_link_tx.fmt.bits_per_frame
+    frames_sent = bench.frames_completed
+    frames_received = c.sets_received
+    adc_times = []
+    for ch in (0, 1, 2, 3):
+        mean = bench.adc.conversion_stats[ch].mean_ps
+        adc_times.append(_r(mean / PS_PER_US, 4) if mean else 0.0)
+    lat = bench.latency_us
+    err = bench.sync.error_us
+    summary: dict[str, Any] = {
+        "status": status,
+        "scenario": s.name,
+        "seed": s.run.seed,
+        "duration_s": _r(elapsed_ps / PS_PER_S, 9),
+        "events": bench.kernel.events_processed,
+        "notes": list(s.notes) + bench.notes,
+        "link": {
+            "baud_nav": _r(link_baud_nav, 3),
+            "baud_inertial": _r(link_baud_inertial, 3),
+            "char_time_us": _r(bits / link_baud_inertial * 1e6, 4),
+            "frames_sent": frames_sent,
+            "frames_received": frames_received,
+            "frames_lost": max(0, frames_sent - frames_received),
+            "frames_crc_failed": c.frames_crc_failed,
+            "framing_errors": bench.nav_link_uart.framing_errors + bench.inertial_serial.framing_errors,
+            "bytes_dropped": bench.up_wire.frames_dropped + bench.down_wire.frames_dropped + bench.nav_link_uart.overruns,
+        },
+        "adc": {
+            "conversion_time_us": adc_times,
+            "set_conversion_time_us": _r(sum(adc_times), 4),
+        },
+        "sync": {
+            "mode": s.sync.mode,
+            "start_latency_us": {"min": _r(lat.lo if lat.n else 0.0, 4), "mean": _r(lat.mean, 4), "max": _r(lat.hi if lat.n else 0.0, 4)},
+            "error_us": {"max_abs": _r(err.max_abs, 4), "rms": _r(err.rms, 4), "final": _r(err.last, 4)},
+            "sets_total": bench.sync.sets_total,
+            "sets_lost": max(0, frames_sent - frames_received),
+            "sets_duplicated": c.sets_duplicated,
+            "mid_cycle_starts": inertial.mid_cycle_starts,
+        },
+        "gps": {
+            "fixes": c.fixes,
+            "nmea_sentences": c.nmea_accepted,
+            "nmea_rejected": c.nmea_rejected,
+            "outages": [[_r(a, 6), _r(b, 6)] for a, b in s.gps.outages],
+        },
+        "nav_cpu": {
+            "load_percent": _r(bench.nav_cpu.load_percent(elapsed_ps), 4),
+            "max_irq_latency_us": _r(bench.nav_cpu.max_latency_ps / PS_PER_US, 4),
+        },
+        "ekf": bench.ekf_summary(),
+        "faults": bench.fault_summary(),
+    }
+    return summary
+
+
+def write_json(path: Path, data: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+@dataclass
+class RunResult:
+    """What a run leaves: the summary, and where its files are."""
+
+    summary: dict[str, Any]
+    out_dir: Path | None
+    wall_s: float
+
+    def timeseries(self, name: str) -> dict[str, np.ndarray]:
+        """A time series CSV as named numpy columns (floats; empty cells are nan)."""
+        if self.out_dir is None:
+            raise FileNotFoundError("this run wrote no files (out_dir was None)")
+        path = self.out_dir / "timeseries" / f"{name}.csv"
+        with open(path, encoding="ascii") as fh:
+            header = fh.readline().strip().split(",")
+        if path.stat().st_size <= len(",".join(header)) + 1:
+            return {h: np.array([]) for h in header}
+        data = np.genfromtxt(path, delimiter=",", skip_header=1, dtype=float, ndmin=2)
+        return {h: data[:, i] for i, h in enumerate(header)}
+
+
+Progress = Callable[[float, float, float], None]  # (simulated s, duration s, wall s)
+
+
+def execute(
+    scenario: Scenario,
+    out_dir: Path | None,
+    *,
+    progress: Progress | None = None,
+    handle_signals: bool = False,
+    plots: bool = True,
+) -> RunResult:
+    """Run ``scenario``; write its files to ``out_dir`` (None: no files). Returns the result.
+
+    With ``handle_signals``, SIGINT and SIGTERM stop the run at the next simulated
+    second: files are flushed and closed, summary.json says ``"interrupted"``, and
+    :class:`Interrupted` is raised afterwards so the caller can exit 130 or 143.
+    """
+    started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    t_wall0 = time.monotonic()
+    series = None
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / OUTPUT_MARKER).write_text("insfil output directory\n", encoding="ascii")
+        write_resolved(scenario, out_dir / "scenario.resolved.toml")
+        if scenario.run.timeseries:
+            series = TimeSeries(out_dir / "timeseries", scenario.run.timeseries_decimation)
+    bench = Bench(scenario)
+    if series is not None:
+        bench.attach_timeseries(series)
+    bench.start()
+    caught: list[int] = []
+    old_handlers: dict[int, Any] = {}
+    if handle_signals:
+        def on_signal(signum: int, _frame: object) -> None:
+            caught.append(signum)
+            bench.kernel.stop()
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old_handlers[sig] = signal.signal(sig, on_signal)
+    status = "complete"
+    step = PS_PER_S
+    t = 0
+    try:
+        while t < bench.duration_ps:
+            t = min(t + step, bench.duration_ps)
+            bench.run(t)
+            if series is not None:
+                series.flush()
+            if caught:
+                status = "interrupted"
+                break
+            if progress is not None:
+                progress(bench.kernel.now / PS_PER_S, bench.duration_ps / PS_PER_S, time.monotonic() - t_wall0)
+    finally:
+        for sig, h in old_handlers.items():
+            signal.signal(sig, h)
+        elapsed = bench.kernel.now if status == "interrupted" else bench.duration_ps
+        bench.finish(elapsed)
+        if series is not None:
+            series.close()
+    summary = build_summary(bench, status, elapsed)
+    wall = time.monotonic() - t_wall0
+    if out_dir is not None:
+        write_json(out_dir / "summary.json", summary)
+        write_json(out_dir / "run_info.json", {
+            "wall_s": round(wall, 3),
+            "realtime_factor": round((elapsed / PS_PER_S) / wall, 2) if wall > 0 else None,
+            "insfil_version": __version__,
+            "python": sys.version.split()[0],
+            "platform": platform.platform(),
+            "started_at": started_at,
+        })
+        if plots and status == "complete":
+            try:
+                from emulator.outputs import plots as plot_mod
+            except ImportError:
+                pass
+            else:
+                plot_mod.write_plots(out_dir)
+    if caught:
+        raise Interrupted(caught[0])
+    return RunResult(summary, out_dir, wall)
+
+
+def run_scenario(
+    source: str | Path | dict,
+    overrides: Sequence[str] = (),
+    *,
+    seed: int | None = None,
+    out_dir: str | Path | None = None,
+) -> RunResult:
+    """Load a scenario (file, bundled name or dict), apply ``--set`` style overrides, run it."""
+    scenario = load_scenario(source, overrides, seed=seed)
+    return execute(scenario, Path(out_dir) if out_dir is not None else None, plots=False)

@@ -1,0 +1,397 @@
+"""Navigation board firmware (LPC23xx-class ARM7TDMI-S, 12 MHz crystal, 60 MHz CCLK).
+
+Peripherals it drives (register-like interfaces only)
+-----------------------------------------------------
+* Timer 1, a free-running 32-bit counter on PCLK / (PR + 1), with PPS on capture input
+  CAP1.0. The capture raises a FIQ; the handler reads CR0 and, per sync mode, writes the
+  start character into UART1's THR ``start_write_cycles`` into its body.
+* UART1 (57600, RX trigger level configurable): frames from the inertial board, decoded by
+  :class:`protocol.inertial.InertialFrameDecoder`; sequence gaps are lost sets.
+* UART0 (9600): NMEA from the receiver, split and parsed by :mod:`protocol.nmea`; each fix
+  is tied to its epoch by the sentence's time field and the PPS captures.
+* UART2 (115200): the host port, out: :mod:`protocol.host` frames and/or NMEA; in: command
+  lines.
+
+Time base
+---------
+PPS captures discipline the timer: ``to_gps(count)`` maps a timer count to GPS time with
+the two captures around it (or, beyond the last, the last capture and the rate measured
+over the last second), so a lost PPS is bridged at the rate the crystal had, and the
+firmware never needs the truth.
+
+Assigned times (DESIGN.md §5): what the firmware attaches to each set and sends to the
+host. Every offset comes from the firmware configuration (``L_nom``, the nominal window
+offsets of the four channels, the inertial board's timer interrupt entry); none is
+fitted to the truth.
+
+* ``per-pps``: set k of the cycle started by the PPS of epoch E: E + L_nom + k T (+ the
+  timer entry for k > 0); free-running sets continue the grid with the guard.
+* ``single``: set n after the one start at E0: to_gps(C(E0) + n N_T) + L_nom, N_T being
+  100 ms in nominal timer counts: the board times sets by its own timer.
+* ``pps-timestamp`` (this project's mode): each frame's arrival is read off the
+  PPS-disciplined timer in the receive handler; assigned = to_gps(arrival) - the nominal
+  pipeline delay from the set's start to that handler. The inertial board is started on
+  every PPS, but the time stamp does not depend on it, so it survives a PPS loss.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from emulator.hw.serial_port import Uart16550
+from emulator.hw.uart import UartTransmitter
+from emulator.hw.vehicle import GeodeticOrigin, geodetic_to_ned
+from emulator.sim.kernel import Kernel
+from emulator.sim.time import PS_PER_S
+from firmware_model.mcu import CaptureTimer, Cpu
+from protocol import nmea
+from protocol.inertial import START_CHAR, FrameFlags, InertialFrameDecoder, SampleSetFrame
+
+SYNC_MODES = ("per-pps", "single", "pps-timestamp")
+
+
+@dataclass(frozen=True)
+class NavFirmwareConfig:
+    """Build-time configuration of the navigation firmware (units in the names)."""
+
+    sync_mode: str = "per-pps"
+    irq_entry_cycles: int = 20
+    fiq_entry_cycles: int = 12
+    pps_handler_cycles: int = 150
+    start_write_cycles: int = 20  # from the FIQ body's start to the THR write
+    uart_rx_handler_cycles: int = 120
+    uart_rx_cycles_per_byte: int = 25
+    nmea_cycles_per_byte: int = 40
+    frame_handler_cycles: int = 400
+    host_tx_cycles_per_byte: int = 30
+    set_period_ps: int = 100 * 10**9
+    sets_per_cycle: int = 10
+    guard_ps: int = 10**9
+    start_latency_nominal_ps: int = 180 * 10**6
+    timer_entry_nominal_ps: int = 6 * 10**6  # inertial timer interrupt entry, sets k > 0
+    window_offsets_ps: tuple[int, int, int, int] = (0, 0, 0, 0)
+    pipeline_delay_ps: int = 0  # set start -> receive handler of its last byte (pps-timestamp)
+    start_utc: dt.datetime = dt.datetime(2024, 6, 3, 10, 0, 0, tzinfo=dt.timezone.utc)
+
+
+@dataclass
+class AssignedSet:
+    """One set as the navigation firmware time-stamped it."""
+
+    sequence: int  # unwrapped
+    frame: SampleSetFrame
+    assigned_ps: tuple[int, int, int, int]
+    arrival_ps: int  # receive handler (true time), for reports
+    mode: str
+
+
+@dataclass
+class NavFix:
+    """A GPS fix as the firmware understood it."""
+
+    epoch_s: int
+    epoch_ps: int | None  # captured PPS (GPS time), None if no PPS matched
+    arrival_ps: int
+    valid: bool
+    north_m: float
+    east_m: float
+    lat_deg: float
+    lon_deg: float
+    speed_mps: float | None
+    course_deg: float | None
+    quality: int
+    satellites: int
+    hdop: float | None
+
+
+@dataclass
+class NavCounters:
+    sets_received: int = 0
+    sets_lost: int = 0
+    sets_duplicated: int = 0
+    frames_crc_failed: int = 0
+    starts_sent: int = 0
+    pps_captured: int = 0
+    nmea_accepted: int = 0
+    nmea_rejected: int = 0
+    fixes: int = 0
+    fixes_unmatched: int = 0
+    commands: int = 0
+    timer_wraps: int = 0
+    rejections: dict[str, int] = field(default_factory=dict)
+
+
+class PpsTimebase:
+    """Timer counts <-> GPS time, disciplined by PPS captures (unwrapped counts)."""
+
+    def __init__(self, nominal_tick_hz: float) -> None:
+        self.nominal_tick_hz = nominal_tick_hz
+        self.captures: deque[tuple[int, int]] = deque(maxlen=8)  # (epoch second, unwrapped count)
+
+    def add(self, epoch_s: int, count: int) -> None:
+        self.captures.append((epoch_s, count))
+
+    def epoch_for(self, count: int) -> int:
+        """The GPS second label of a new PPS capture at ``count``."""
+        if not self.captures:
+            return 0
+        e, c = self.captures[-1]
+        rate = self._rate()
+        return e + round((count - c) / rate)
+
+    def _rate(self) -> float:
+        caps = self.captures
+        if len(caps) >= 2:
+            (e0, c0), (e1, c1) = caps[-2], caps[-1]
+            if e1 > e0:
+                return (c1 - c0) / (e1 - e0)
+        return self.nominal_tick_hz
+
+    def to_gps_ps(self, count: int) -> int:
+        """GPS time (ps) at which the timer reaches ``count``."""
+        caps = self.captures
+        if not caps:
+            return round(count * PS_PER_S / self.nominal_tick_hz)
+        # bracketing pair if any, else extrapolate from the last with the last rate
+        lo = hi = None
+        for e, c in caps:
+            if c <= count:
+                lo = (e, c)
+            elif hi is None:
+                hi = (e, c)
+        if lo is not None and hi is not None:
+            (e0, c0), (e1, c1) = lo, hi
+            return e0 * PS_PER_S + (count - c0) * (e1 - e0) * PS_PER_S // (c1 - c0)
+        e, c = caps[-1] if lo is None else lo
+        rate = self._rate()
+        return e * PS_PER_S + round((count - c) * PS_PER_S / rate)
+
+
+class NavFirmware:
+    """The navigation MCU's firmware over its register-like peripherals."""
+
+    def __init__(
+        self,
+        kernel: Kernel,
+        cpu: Cpu,
+        timer: CaptureTimer,
+        link_tx: UartTransmitter,
+        link_rx: Uart16550,
+        gps_rx: Uart16550,
+        origin: GeodeticOrigin,
+        config: NavFirmwareConfig,
+    ) -> None:
+        if config.sync_mode not in SYNC_MODES:
+            raise ValueError(f"Not a valid sync mode: {config.sync_mode!r} (allowed: {', '.join(SYNC_MODES)})")
+        self.kernel = kernel
+        self.cpu = cpu
+        self.timer = timer
+        self.link_tx = link_tx
+        self.link_rx = link_rx
+        self.gps_rx = gps_rx
+        self.origin = origin
+        self.cfg = config
+        self.mode = config.sync_mode
+        self.timebase = PpsTimebase(timer.nominal_tick_hz)
+        self.decoder = InertialFrameDecoder()
+        self.nmea = nmea.NmeaStreamDecoder()
+        self.counters = NavCounters()
+        link_rx.on_interrupt = self._link_interrupt
+        gps_rx.on_interrupt = self._gps_interrupt
+        # listeners (the bench's metrics, the host port, the EKF glue)
+        self.on_set: list[Callable[[AssignedSet], None]] = []
+        self.on_fix: list[Callable[[NavFix], None]] = []
+        # state
+        self._last_unwrapped = 0
+        self._last_raw = 0
+        self._start_epochs: deque[tuple[int, int]] = deque(maxlen=4)  # (epoch s, start write ps)
+        self._single_started = False
+        self._single_anchor: tuple[int, int] | None = None  # (capture count at E0, sequence of set 0)
+        self._cycle_epoch: int | None = None
+        self._cycle_number: int | None = None
+        self._cycle_seq0 = 0
+        self._last_seq: int | None = None
+        self._seq_unwrapped = -1
+        self._pps_epochs: set[int] = set()
+        self._pending_fix: dict[str, object] = {}
+        self.n_t_ticks = round(config.set_period_ps * timer.nominal_tick_hz / PS_PER_S)
+        self.start_latencies: list[int] = []  # filled by the bench (it knows the truth)
+
+    # ------------------------------------------------------------------ PPS and start
+
+    def pps_edge(self, t_ps: int, level: int) -> None:
+        """PPS line listener (CAP1.0): rising edges are captured."""
+        if not level:
+            return
+        raw = self.timer.capture(0, t_ps)
+        delta = (raw - self._last_raw) % CaptureTimer.WRAP
+        if self.counters.pps_captured and raw < self._last_raw:
+            self.counters.timer_wraps += 1
+        unwrapped = self._last_unwrapped + delta if self.counters.pps_captured else raw
+        self._last_raw, self._last_unwrapped = raw, unwrapped
+        start, _end = self.cpu.interrupt(t_ps, self.cfg.pps_handler_cycles, "pps", fiq=True)
+        epoch = self.timebase.epoch_for(unwrapped)
+        self.timebase.add(epoch, unwrapped)
+        self._pps_epochs.add(epoch)
+        self.counters.pps_captured += 1
+        send = self.mode in ("per-pps", "pps-timestamp") or (self.mode == "single" and not self._single_started)
+        if send:
+            t_write = self.cpu.after_cycles(start, self.cfg.start_write_cycles)
+            self.link_tx.write(START_CHAR, at_ps=max(t_write, self.kernel.now))
+            self.counters.starts_sent += 1
+            self._start_epochs.append((epoch, t_write))
+            if self.mode == "single":
+                self._single_started = True
+                self._single_anchor = (unwrapped, -1)
+
+    # ------------------------------------------------------------------ inertial frames
+
+    def _link_interrupt(self, t_ps: int, kind: str) -> None:
+        n = len(self.link_rx.fifo)
+        cfg = self.cfg
+        start, _ = self.cpu.interrupt(t_ps, cfg.uart_rx_handler_cycles + cfg.uart_rx_cycles_per_byte * n, "uart1")
+        data = bytes(b for _, b, _ in self.link_rx.read_all())
+        before = self.decoder.frames_crc_failed
+        frames = self.decoder.feed(data)
+        self.counters.frames_crc_failed += self.decoder.frames_crc_failed - before
+        for frame in frames:
+            self._frame(frame, start)
+
+    def _frame(self, frame: SampleSetFrame, t_handler_ps: int) -> None:
+        cfg = self.cfg
+        c = self.counters
+        self.cpu.task(t_handler_ps, cfg.frame_handler_cycles, "frame")
+        # sequence bookkeeping (16-bit, unwrapped here)
+        if self._last_seq is None:
+            self._seq_unwrapped = frame.sequence
+        else:
+            gap = (frame.sequence - self._last_seq) % 65536
+            if gap == 0:
+                c.sets_duplicated += 1
+                return
+            if gap > 32768:  # an old frame again
+                c.sets_duplicated += 1
+                return
+            c.sets_lost += gap - 1
+            self._seq_unwrapped += gap
+        self._last_seq = frame.sequence
+        c.sets_received += 1
+        seq = self._seq_unwrapped
+        base = self._assign_base(frame, seq, t_handler_ps)
+        if base is None:
+            return
+        offs = cfg.window_offsets_ps
+        assigned = (base + offs[0], base + offs[1], base + offs[2], base + offs[3])
+        record = AssignedSet(seq, frame, assigned, t_handler_ps, self.mode)
+        for listener in self.on_set:
+            listener(record)
+
+    def _assign_base(self, frame: SampleSetFrame, seq: int, t_handler_ps: int) -> int | None:
+        cfg = self.cfg
+        T = cfg.set_period_ps
+        mode = self.mode
+        timer_extra = cfg.timer_entry_nominal_ps
+        if mode == "pps-timestamp":
+            count = self.timer.ticks_at(t_handler_ps)
+            return self.timebase.to_gps_ps(count) - cfg.pipeline_delay_ps
+        if mode == "single":
+            if self._single_anchor is None:
+                return None
+            c0, s0 = self._single_anchor
+            if s0 < 0:
+                s0 = seq - frame.set_index if frame.cycle else seq
+                self._single_anchor = (c0, s0)
+            n = seq - s0
+            t = self.timebase.to_gps_ps(c0 + n * self.n_t_ticks) + cfg.start_latency_nominal_ps
+            return t + (timer_extra if n > 0 else 0)
+        # per-pps
+        flags = FrameFlags(frame.flags)
+        if frame.cycle != self._cycle_number and not (flags & FrameFlags.FREE_RUNNING):
+            # the first frame of a cycle begun by a start: the latest start sent before it
+            self._cycle_number = frame.cycle
+            if not self._start_epochs:
+                return None
+            self._cycle_epoch = self._start_epochs[-1][0]
+            self._cycle_seq0 = seq - frame.set_index
+        if self._cycle_epoch is None:
+            return None
+        n = seq - self._cycle_seq0
+        base = self._cycle_epoch * PS_PER_S + cfg.start_latency_nominal_ps + n * T
+        if n > 0:
+            base += timer_extra
+        if n >= cfg.sets_per_cycle:
+            base += cfg.guard_ps  # free-running: the inertial board waited one period plus the guard
+        return base
+
+    # ------------------------------------------------------------------ GPS
+
+    def _gps_interrupt(self, t_ps: int, kind: str) -> None:
+        n = len(self.gps_rx.fifo)
+        cfg = self.cfg
+        start, _ = self.cpu.interrupt(t_ps, cfg.uart_rx_handler_cycles + cfg.uart_rx_cycles_per_byte * n, "uart0")
+        data = bytes(b for _, b, _ in self.gps_rx.read_all())
+        self.cpu.task(start, cfg.nmea_cycles_per_byte * len(data), "nmea")
+        records = self.nmea.feed(data)
+        c = self.counters
+        c.nmea_rejected = sum(self.nmea.rejected.values())
+        c.rejections = dict(self.nmea.rejected)
+        for rec in records:
+            c.nmea_accepted += 1
+            self._sentence(rec.sentence, start)
+
+    def _epoch_of(self, utc_text_seconds: float | None, day: dt.date | None) -> int | None:
+        if utc_text_seconds is None:
+            return None
+        base = self.cfg.start_utc
+        if day is None:
+            day = (base + dt.timedelta(seconds=max(0, self.kernel.now // PS_PER_S) - 1)).date()
+        t = dt.datetime.combine(day, dt.time(0, tzinfo=dt.timezone.utc)) + dt.timedelta(seconds=utc_text_seconds)
+        return round((t - base).total_seconds())
+
+    def _sentence(self, msg: object, t_ps: int) -> None:
+        kind = type(msg).__name__
+        if kind == "GGA":
+            self._pending_fix = {"gga": msg}
+        elif kind == "RMC":
+            gga = self._pending_fix.get("gga")
+            self._pending_fix = {}
+            self._make_fix(gga, msg, t_ps)
+
+    def _make_fix(self, gga: object, rmc: object, t_ps: int) -> None:
+        utc_s = getattr(rmc, "utc_seconds", None)
+        if utc_s is None:
+            utc_s = getattr(rmc, "time_s", None)
+        epoch = self._epoch_of(utc_s, getattr(rmc, "date", None))
+        if epoch is None:
+            return
+        if gga is not None and getattr(gga, "utc_seconds", getattr(gga, "time_s", None)) != utc_s:
+            gga = None
+        lat = getattr(rmc, "lat_deg", None)
+        lon = getattr(rmc, "lon_deg", None)
+        valid = getattr(rmc, "status", "V") == "A" and lat is not None and lon is not None
+        north = east = 0.0
+        if valid:
+            north, east, _ = geodetic_to_ned(lat, lon, self.origin.alt_m, self.origin)
+        matched = epoch in self._pps_epochs
+        if not matched:
+            self.counters.fixes_unmatched += 1
+        fix = NavFix(
+            epoch_s=epoch,
+            epoch_ps=epoch * PS_PER_S if matched else None,
+            arrival_ps=t_ps,
+            valid=valid,
+            north_m=float(north), east_m=float(east),
+            lat_deg=lat or 0.0, lon_deg=lon or 0.0,
+            speed_mps=getattr(rmc, "speed_mps", None),
+            course_deg=getattr(rmc, "course_deg", None),
+            quality=getattr(gga, "quality", 1 if valid else 0) if gga is not None else (1 if valid else 0),
+            satellites=getattr(gga, "satellites", 0) or 0 if gga is not None else 0,
+            hdop=getattr(gga, "hdop", None) if gga is not None else None,
+        )
+        if valid:
+            self.counters.fixes += 1
+        for listener in self.on_fix:
+            listener(fix)

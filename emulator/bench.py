@@ -35,7 +35,10 @@ from emulator.sim.rng import RandomStreams
 from emulator.sim.time import PS_PER_MS, PS_PER_S, PS_PER_US, seconds
 from firmware_model.inertial import InertialFirmware, InertialFirmwareConfig, SetRecord, nominal_window_offsets_ps
 from firmware_model.mcu import CaptureTimer, Cpu
+from firmware_model.ekf_model import EkfConfig
 from firmware_model.nav import AssignedSet, NavFirmware, NavFirmwareConfig, NavFix
+from firmware_model.nav_ekf import FilterTask
+from firmware_model.nav_host import HostPort
 
 GPS_UART_HZ = 1_843_200  # the receiver's UART clock (a TCXO); divides to every NMEA baud
 
@@ -162,6 +165,30 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
     return sensors_mod.InertialFrontEnd(trajectory, rng, accelerometer=accel, gyro=gyro, installation=install)
 
 
+def ekf_config(s: Scenario) -> EkfConfig:
+    """The filter's build-time configuration from the scenario's [ekf] table."""
+    e = s.ekf
+    return EkfConfig(
+        model=e.model,
+        accel_noise_mps2=e.sigma_accel_mps2,
+        gyro_noise_rps=math.radians(e.sigma_gyro_dps),
+        accel_bias_rw_mps2_per_sqrt_s=e.sigma_accel_bias_mps2,
+        gyro_bias_rw_rps_per_sqrt_s=math.radians(e.sigma_gyro_bias_dps),
+        accel_scale_rw_per_sqrt_s=e.sigma_scale,
+        gyro_scale_rw_per_sqrt_s=e.sigma_scale,
+        init_position_sigma_m=e.init_sigma_pos_m,
+        init_speed_sigma_mps=e.init_sigma_speed_mps,
+        init_course_sigma_rad=math.radians(e.init_sigma_heading_deg),
+        gps_position_sigma_m=e.sigma_pos_m,
+        gps_speed_sigma_mps=e.sigma_speed_mps,
+        course_speed_floor_mps=max(e.v_min_mps, 0.1),
+        gate_sigma=e.gate_sigma,
+        delay_compensation=e.delay_compensation,
+        accel_exp_time_const_s=s.sensors.accelerometer.warmup_tau_s,
+        gyro_exp_time_const_s=s.sensors.gyro.warmup_tau_s,
+    )
+
+
 # --------------------------------------------------------------------------- metrics
 
 
@@ -235,6 +262,75 @@ class SyncMetric:
         if len(self.truth) > 64:
             for k in sorted(self.truth)[:-32]:
                 del self.truth[k]
+
+
+class EkfMetrics:
+    """The fixed-point filter's error against the truth, and over each outage."""
+
+    def __init__(self, bench: "Bench") -> None:
+        self.bench = bench
+        s = bench.scenario
+        self.pos = RunningStats()
+        self.step_listeners: list[Callable[..., None]] = []
+        spans = [tuple(o) for o in s.ekf.measurement_outages] + [tuple(o) for o in s.gps.outages]
+        self.outages = [{"start_s": float(a), "end_s": float(b), "max": 0.0, "at_end": None} for a, b in sorted(spans)]
+        assert bench.filter is not None
+        bench.filter.on_step.append(self._step)
+
+    def _step(self, rec: AssignedSet, fixed, ref) -> None:  # noqa: ANN001
+        t = rec.assigned_ps[0] / PS_PER_S
+        truth = self.bench.trajectory.state_at(t)
+        err = math.hypot(fixed.north_m - truth.north_m, fixed.east_m - truth.east_m)
+        self.pos.add(err)
+        for o in self.outages:
+            if o["start_s"] <= t <= o["end_s"]:
+                if err > o["max"]:
+                    o["max"] = err
+                o["at_end"] = err
+        for listener in self.step_listeners:
+            listener(t, truth, fixed, ref, err)
+
+    def summary(self, elapsed_ps: int) -> dict:
+        b = self.bench
+        flt = b.filter
+        assert flt is not None
+        fixed = flt.ekf.fixed
+        st = fixed.stats
+        n = max(1, st.time_updates)
+        mean_cycles = st.time_update_cycles_total / n
+        total_cycles = st.time_update_cycles_total + st.measurement_update_cycles_total
+        cclk = float(b.cclk.nominal_hz)
+        elapsed_s = elapsed_ps / PS_PER_S
+        outages = [
+            {
+                "start_s": round(o["start_s"], 6), "end_s": round(o["end_s"], 6),
+                "position_error_m_at_end": round(o["at_end"] or 0.0, 4),
+                "max_position_error_m": round(o["max"], 4),
+            }
+            for o in self.outages
+        ]
+        longest = max(outages, key=lambda o: o["end_s"] - o["start_s"]) if outages else None
+        d = flt.max_diff
+        return {
+            "enabled": True,
+            "model": b.scenario.ekf.model,
+            "states": len(fixed.estimate().state_names) if fixed.initialised else (8 if b.scenario.ekf.model == "bias-scale" else 12),
+            "position_error_m": {"rms": round(self.pos.rms, 4), "max": round(self.pos.hi if self.pos.n else 0.0, 4)},
+            "outage": longest,
+            "outages": outages,
+            "fixed_vs_float": {
+                "max_position_diff_m": round(d["position_m"], 6),
+                "max_speed_diff_mps": round(d["speed_mps"], 6),
+                "max_course_diff_deg": round(math.degrees(d["course_rad"]), 6),
+            },
+            "saturations": int(fixed.saturations),
+            "cycles_per_step": {"mean": round(mean_cycles, 1), "max": int(st.time_update_cycles_max)},
+            "cpu_load_percent": round(100.0 * total_cycles / (cclk * elapsed_s), 4) if elapsed_s > 0 else 0.0,
+            "fixes_fused": st.fixes_fused,
+            "gate_rejections": sum(st.rejected.values()),
+            "mean_nis": {k: round(st.nis_sum[k] / st.nis_count[k], 4) for k in st.nis_count if st.nis_count[k]},
+            "float_cycles_per_step_estimate": round(getattr(fixed, "float_cycles_per_step", 0.0), 1),
+        }
 
 
 # --------------------------------------------------------------------------- the bench
@@ -347,6 +443,38 @@ class Bench:
             k, self.nav_cpu, self.timer, self.nav_link_tx, self.nav_link_uart, self.nav_gps_uart, self.origin, self.nav_cfg,
         )
         self.pps.listeners.append(self.nav.pps_edge)
+
+        # the filter task and the host port
+        self.filter: FilterTask | None = None
+        if s.ekf.enabled:
+            self.filter = FilterTask(
+                ekf_config(s), self.nav_cpu,
+                measurement_outages_s=tuple(tuple(o) for o in s.ekf.measurement_outages),
+                set_period_s=self.nav_cfg.set_period_ps / PS_PER_S,
+            )
+            self.nav.on_set.append(self.filter.on_set)
+            self.nav.on_fix.append(self.filter.on_fix)
+        self.host_port: HostPort | None = None
+        if s.host.enabled:
+            self.host_port = HostPort(
+                self.nav, self.host_tx, self.nav_cpu, self.origin, fmt=s.host.format,
+                solution_rate_hz=s.host.solution_rate_hz, raw_log=s.host.raw_log,
+                cycles_per_byte=s.nav.host_tx_cycles_per_byte, start_utc=s.gps.start_utc, filter_task=self.filter,
+            )
+            self.nav.host = self.host_port
+            self.nav.on_set.append(self.host_port.on_set)
+            self.nav.on_fix.append(self.host_port.on_fix)
+            # host -> nav: the host PC's transmitter (an ideal clock) and UART2's receiver
+            self.host_in_wire = Wire("host.commands", streams.stream("wire.host-in"))
+            host_pc_clock = QuartzClock("host-pc", GPS_UART_HZ * 4)
+            self.host_pc_tx = UartTransmitter(
+                k, BaudGenerator(host_pc_clock, Fraction(GPS_UART_HZ * 4, 16 * s.host.baud), "host-pc"),
+                FrameFormat(), self.host_in_wire, "host-pc.tx")
+            self.nav_host_uart = Uart16550(k, self.host_baud, FrameFormat(), trigger_level=1, name="nav.uart2")
+            self.nav_host_rx = UartReceiver(k, self.host_baud, FrameFormat(), self.host_in_wire, self.nav_host_uart.receive, "nav.uart2.rx")
+            self.nav.host_rx = self.nav_host_uart
+            self.nav_host_uart.on_interrupt = self.nav.host_interrupt
+        self.ekf_metrics = EkfMetrics(self) if self.filter is not None else None
 
         # metrics
         self.notes: list[str] = []
@@ -513,9 +641,34 @@ class Bench:
                            None if f.pps_ps is None else f.pps_ps / PS_PER_S])
 
         self.gps.fix_listeners.append(on_fix)
+        if self.ekf_metrics is not None:
+            ekf_csv = series.open(
+                "ekf",
+                ["t_s", "north_m", "east_m", "speed_mps", "course_deg", "float_north_m", "float_east_m",
+                 "float_speed_mps", "float_course_deg", "true_north_m", "true_east_m", "true_speed_mps",
+                 "true_course_deg", "position_error_m", "sigma_north_m", "sigma_east_m",
+                 "param_names", "params", "param_sigmas"],
+                decimate=True,
+            )
 
-    def ekf_summary(self) -> dict | None:
-        return None
+            def on_step(t: float, truth, fixed, ref, err: float) -> None:  # noqa: ANN001
+                cov = fixed.covariance
+                ekf_csv.write([
+                    t, fixed.north_m, fixed.east_m, fixed.speed_mps, math.degrees(fixed.course_rad) % 360,
+                    ref.north_m, ref.east_m, ref.speed_mps, math.degrees(ref.course_rad) % 360,
+                    truth.north_m, truth.east_m, truth.speed_mps, math.degrees(truth.course_rad) % 360, err,
+                    math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0)),
+                    " ".join(fixed.state_names[4:]),
+                    " ".join(f"{v:.9g}" for v in fixed.state[4:]),
+                    " ".join(f"{math.sqrt(max(cov[i, i], 0.0)):.6g}" for i in range(4, len(fixed.state))),
+                ])
+
+            self.ekf_metrics.step_listeners.append(on_step)
+
+    def ekf_summary(self, elapsed_ps: int | None = None) -> dict | None:
+        if self.ekf_metrics is None:
+            return None
+        return self.ekf_metrics.summary(self.duration_ps if elapsed_ps is None else elapsed_ps)
 
     def fault_summary(self) -> list:
         return []

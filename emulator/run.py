@@ -110,7 +110,7 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
             "load_percent": _r(bench.nav_cpu.load_percent(elapsed_ps), 4),
             "max_irq_latency_us": _r(bench.nav_cpu.max_latency_ps / PS_PER_US, 4),
         },
-        "ekf": bench.ekf_summary(),
+        "ekf": bench.ekf_summary(elapsed_ps),
         "faults": bench.fault_summary(),
     }
     return summary

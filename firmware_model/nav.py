@@ -218,7 +218,10 @@ class NavFirmware:
         self._pps_epochs: set[int] = set()
         self._pending_fix: dict[str, object] = {}
         self.n_t_ticks = round(config.set_period_ps * timer.nominal_tick_hz / PS_PER_S)
-        self.start_latencies: list[int] = []  # filled by the bench (it knows the truth)
+        self.mode_changes = 0
+        self.resets = 0
+        self.host = None  # firmware_model.nav_host.HostPort, attached by the bench
+        self.host_rx: Uart16550 | None = None
 
     # ------------------------------------------------------------------ PPS and start
 
@@ -325,6 +328,38 @@ class NavFirmware:
         if n >= cfg.sets_per_cycle:
             base += cfg.guard_ps  # free-running: the inertial board waited one period plus the guard
         return base
+
+    # ------------------------------------------------------------------ host commands
+
+    def set_mode(self, mode: str | None) -> None:
+        """``sync MODE`` from the host: takes effect at the next PPS."""
+        if mode not in SYNC_MODES:
+            raise ValueError(f"Not a valid sync mode: {mode!r} (allowed: {', '.join(SYNC_MODES)})")
+        if mode != self.mode:
+            self.mode = mode
+            self._single_started = False
+            self._single_anchor = None
+            self._cycle_number = None
+            self.mode_changes += 1
+
+    def soft_reset(self) -> None:
+        """``reset`` from the host: the firmware restarts its bookkeeping (not its peripherals)."""
+        self.decoder = InertialFrameDecoder()
+        self.nmea = nmea.NmeaStreamDecoder()
+        self._last_seq = None
+        self._cycle_number = None
+        self._single_started = False
+        self._single_anchor = None
+        self.resets += 1
+
+    def host_interrupt(self, t_ps: int, kind: str) -> None:
+        """UART2 receive handler: command bytes from the host."""
+        if self.host_rx is None or self.host is None:
+            return
+        n = len(self.host_rx.fifo)
+        start, _ = self.cpu.interrupt(t_ps, self.cfg.uart_rx_handler_cycles + self.cfg.uart_rx_cycles_per_byte * n, "uart2")
+        data = bytes(b for _, b, _ in self.host_rx.read_all())
+        self.host.receive(start, data)
 
     # ------------------------------------------------------------------ GPS
 

@@ -381,6 +381,28 @@ class UartTransmitter:
             self.write(b, at_ps)
         return self.last_end_ps
 
+    def write_burst(self, data: bytes, at_ps: int | None = None) -> int:
+        """Queue a whole message: the same line as :meth:`write_bytes`; when nobody is
+        attached to the wire (no receiver, no listener) only the burst's end is computed,
+        one conversion instead of one per byte. Returns the time the last stop bit ends."""
+        wire = self.wire
+        if wire.receiver is not None or wire.listeners or not data:
+            return self.write_bytes(data, at_ps)
+        now = self.kernel.now if at_ps is None else at_ps
+        if now < self.last_end_ps:
+            n = self._next_free_tick
+        else:
+            n = self.baud.tick_at_or_after(now)
+            n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT
+            if n < self._next_free_tick:
+                n = self._next_free_tick
+        end_tick = n + self._ticks_per_frame * len(data)
+        self._next_free_tick = end_tick
+        self.last_end_ps = self.baud.tick_time(end_tick)
+        self.bytes_sent += len(data)
+        wire.frames_sent += len(data)
+        return self.last_end_ps
+
     def idle_at(self) -> int:
         """Time (ps) at which everything queued so far has been sent."""
         return self.last_end_ps

@@ -1,0 +1,120 @@
+"""The navigation firmware's filter task: inertial sets and GPS fixes into the EKF.
+
+Each received set is converted with the firmware's *nominal* constants (it cannot know the
+sensors' true errors; the filter estimates them): the AD7739 code of the forward
+accelerometer channel to m/s² (offset binary on ±1.25 V, Vdd/5 per g at the nominal
+3.3 V) and the yaw-rate channel to rad/s (offset binary on ±2.5 V, 12.5 mV/(°/s)). The
+set's time is its assigned time (channel 0); the step is the difference to the previous
+set (the nominal 100 ms for the first).
+
+The fixed-point filter (the one the firmware runs) and its float64 shadow get the same
+calls. Fixes are fused when valid, tied to a captured PPS, and outside every
+``ekf.measurement_outages`` interval. The cycles the fixed-point arithmetic counted are
+charged to the navigation CPU as background work.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from firmware_model.ekf import GpsFix, NavEstimate, ShadowedEkf
+from firmware_model.ekf_model import EkfConfig
+from firmware_model.mcu import Cpu
+from firmware_model.nav import AssignedSet, NavFix
+
+G0 = 9.80665
+CODE_ZERO = 1 << 23
+
+
+@dataclass(frozen=True)
+class SensorScaling:
+    """The firmware's nominal conversion of AD7739 codes to physical units."""
+
+    accel_range_v: float = 1.25
+    accel_v_per_g: float = 3.3 / 5
+    gyro_range_v: float = 2.5
+    gyro_v_per_dps: float = 0.0125
+
+    def accel_mps2(self, code: int) -> float:
+        return (code - CODE_ZERO) / CODE_ZERO * self.accel_range_v / self.accel_v_per_g * G0
+
+    def gyro_rps(self, code: int) -> float:
+        return math.radians((code - CODE_ZERO) / CODE_ZERO * self.gyro_range_v / self.gyro_v_per_dps)
+
+
+class FilterTask:
+    """Runs the shadowed EKF on the navigation board's sets and fixes."""
+
+    def __init__(
+        self,
+        config: EkfConfig,
+        cpu: Cpu,
+        *,
+        measurement_outages_s: Sequence[tuple[float, float]] = (),
+        scaling: SensorScaling = SensorScaling(),
+        set_period_s: float = 0.1,
+    ) -> None:
+        self.ekf = ShadowedEkf(config)
+        self.cpu = cpu
+        self.scaling = scaling
+        self.outages = [(float(a), float(b)) for a, b in measurement_outages_s]
+        self.set_period_s = set_period_s
+        self._last_t: float | None = None
+        self.last_update_s: float | None = None
+        self.fixes_used = 0
+        self.fixes_ignored_outage = 0
+        self.fixes_ignored_unmatched = 0
+        self.on_step: list[Callable[[AssignedSet, NavEstimate, NavEstimate], None]] = []
+        self.max_diff = {"position_m": 0.0, "speed_mps": 0.0, "course_rad": 0.0}
+
+    @property
+    def initialised(self) -> bool:
+        return self.ekf.fixed.initialised
+
+    def on_set(self, rec: AssignedSet) -> None:
+        t = rec.assigned_ps[0] / 10**12
+        dt = self.set_period_s if self._last_t is None else t - self._last_t
+        if dt <= 0:
+            return
+        self._last_t = t
+        f = rec.frame
+        before = self.ekf.fixed.cycles
+        self.ekf.time_update(t, self.scaling.accel_mps2(f.ax), self.scaling.gyro_rps(f.yaw_rate), dt)
+        self.cpu.task(rec.arrival_ps, self.ekf.fixed.cycles - before, "ekf")
+        if self.initialised and self.ekf.reference.initialised:
+            a = self.ekf.fixed.estimate()
+            b = self.ekf.reference.estimate()
+            d = self.max_diff
+            pos = math.hypot(a.north_m - b.north_m, a.east_m - b.east_m)
+            if pos > d["position_m"]:
+                d["position_m"] = pos
+            sp = abs(a.speed_mps - b.speed_mps)
+            if sp > d["speed_mps"]:
+                d["speed_mps"] = sp
+            co = abs((a.course_rad - b.course_rad + math.pi) % (2 * math.pi) - math.pi)
+            if co > d["course_rad"]:
+                d["course_rad"] = co
+            for listener in self.on_step:
+                listener(rec, a, b)
+
+    def in_measurement_outage(self, t_s: float) -> bool:
+        return any(a <= t_s < b for a, b in self.outages)
+
+    def on_fix(self, fix: NavFix) -> None:
+        if not fix.valid or fix.speed_mps is None:
+            return
+        if fix.epoch_ps is None:
+            self.fixes_ignored_unmatched += 1
+            return
+        t = fix.epoch_ps / 10**12
+        if self.in_measurement_outage(t):
+            self.fixes_ignored_outage += 1
+            return
+        course = math.radians(fix.course_deg) if fix.course_deg is not None else 0.0
+        before = self.ekf.fixed.cycles
+        self.ekf.measurement_update(GpsFix(t, fix.north_m, fix.east_m, fix.speed_mps, course))
+        self.cpu.task(fix.arrival_ps, self.ekf.fixed.cycles - before, "ekf")
+        self.fixes_used += 1
+        self.last_update_s = t

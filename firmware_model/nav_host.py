@@ -1,0 +1,196 @@
+"""The navigation board's host port (UART2, 115200): solution, raw sets, fixes, commands.
+
+Out (``host.format``): ``binary`` sends :mod:`protocol.host` frames: every inertial set
+(``InertialSet``, with the assigned times the sync metric uses) when ``raw_log`` is on,
+the navigation solution at ``solution_rate_hz`` (``NavSolution``), every GPS fix
+(``GpsFix``) and ``Status``/``CommandReply`` answers. ``nmea`` sends the fused solution as
+GGA and RMC at the solution rate (GGA quality 6 and RMC mode E while dead reckoning);
+``both`` interleaves the two (the host splits them with ``HostStreamSplitter``).
+
+In: command lines (``status``, ``sync per-pps|single|pps-timestamp``, ``reset``), each
+answered on the stream with a ``CommandReply`` (and a ``Status`` for ``status``).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+
+from emulator.hw.uart import UartTransmitter
+from emulator.hw.vehicle import GeodeticOrigin, ned_to_geodetic
+from firmware_model.mcu import Cpu
+from firmware_model.nav import AssignedSet, NavFix
+from protocol import host as hp
+from protocol import nmea
+
+DEAD_RECKONING_AFTER_S = 2.5  # no fix fused for this long: the solution is dead reckoning
+
+_SYNC = {"per-pps": hp.SyncMode.PER_PPS, "single": hp.SyncMode.SINGLE, "pps-timestamp": hp.SyncMode.PPS_TIMESTAMP}
+
+
+class HostPort:
+    """Encodes what the firmware reports and answers the host's commands."""
+
+    def __init__(
+        self,
+        nav,  # noqa: ANN001 - firmware_model.nav.NavFirmware (circular at type level)
+        tx: UartTransmitter,
+        cpu: Cpu,
+        origin: GeodeticOrigin,
+        *,
+        fmt: str = "binary",
+        solution_rate_hz: int = 10,
+        raw_log: bool = True,
+        cycles_per_byte: int = 30,
+        start_utc: dt.datetime,
+        filter_task=None,  # noqa: ANN001 - firmware_model.nav_ekf.FilterTask | None
+    ) -> None:
+        self.nav = nav
+        self.tx = tx
+        self.cpu = cpu
+        self.origin = origin
+        self.fmt = fmt
+        self.every = max(1, 10 // solution_rate_hz)
+        self.raw_log = raw_log
+        self.cycles_per_byte = cycles_per_byte
+        self.start_utc = start_utc
+        self.filter = filter_task
+        self.commands = hp.CommandLineDecoder()
+        self.command_id = 0
+        self.bytes_sent = 0
+        self.messages_sent = 0
+        self._sets = 0
+
+    @property
+    def binary(self) -> bool:
+        return self.fmt in ("binary", "both")
+
+    @property
+    def nmea(self) -> bool:
+        return self.fmt in ("nmea", "both")
+
+    def send(self, t_ps: int, data: bytes) -> None:
+        self.tx.write_burst(data, at_ps=max(t_ps, self.tx.kernel.now))
+        self.bytes_sent += len(data)
+        self.messages_sent += 1
+        self.cpu.task(t_ps, self.cycles_per_byte * len(data), "host")
+
+    # ------------------------------------------------------------------ out
+
+    def on_set(self, rec: AssignedSet) -> None:
+        t = rec.arrival_ps
+        f = rec.frame
+        if self.binary and self.raw_log:
+            msg = hp.InertialSet(
+                sequence=f.sequence, cycle=f.cycle, set_index=f.set_index,
+                assigned_time_ps=rec.assigned_ps, codes=f.codes, arrival_time_ps=rec.arrival_ps,
+                flags=int(f.flags), adc_status=f.adc_status, sync_mode=_SYNC[rec.mode],
+            )
+            self.send(t, msg.encode())
+        self._sets += 1
+        if self._sets % self.every == 0:
+            self._solution(rec)
+
+    def mode(self, t_s: float) -> hp.NavMode:
+        flt = self.filter
+        if flt is None or not flt.initialised:
+            return hp.NavMode.INITIALISING if self.nav.counters.fixes else hp.NavMode.NO_FIX
+        if flt.last_update_s is None or t_s - flt.last_update_s > DEAD_RECKONING_AFTER_S:
+            return hp.NavMode.DEAD_RECKONING
+        return hp.NavMode.GPS_AIDED
+
+    def _solution(self, rec: AssignedSet) -> None:
+        t_ps = rec.assigned_ps[0]
+        t_s = t_ps / 10**12
+        flt = self.filter
+        if flt is None or not flt.initialised:
+            return
+        est = flt.ekf.fixed.estimate()
+        mode = self.mode(t_s)
+        lat, lon, _ = ned_to_geodetic(est.north_m, est.east_m, 0.0, self.origin)
+        if self.binary:
+            cov = est.covariance
+            msg = hp.NavSolution(
+                gps_time_ps=t_ps,
+                north_mm=round(est.north_m * 1000), east_mm=round(est.east_m * 1000),
+                speed_mps_e4=round(est.speed_mps * 1e4),
+                course_bam32=hp.rad_to_bam32(est.course_rad),
+                latitude_deg_e9=round(lat * 1e9), longitude_deg_e9=round(lon * 1e9),
+                mode=mode,
+                north_std_mm=min(0xFFFFFFFF, round(math.sqrt(max(cov[0, 0], 0.0)) * 1000)),
+                east_std_mm=min(0xFFFFFFFF, round(math.sqrt(max(cov[1, 1], 0.0)) * 1000)),
+                sensor_params=tuple(
+                    hp.SensorParam.from_value(max(-127.0, min(127.0, float(v))), -24) for v in est.state[4:]
+                ),
+            )
+            self.send(rec.arrival_ps, msg.encode())
+        if self.nmea:
+            utc = self.start_utc + dt.timedelta(seconds=t_s)
+            sod = utc.hour * 3600 + utc.minute * 60 + utc.second + utc.microsecond / 1e6
+            sod = math.floor(sod * 100) / 100
+            dr = mode == hp.NavMode.DEAD_RECKONING
+            speed = max(0.0, est.speed_mps)
+            course = math.degrees(est.course_rad) % 360.0
+            data = nmea.encode_gga(sod, lat, lon, quality=6 if dr else 1, satellites=0 if dr else 8,
+                                   hdop=1.0, altitude_m=self.origin.alt_m, geoid_separation_m=0.0, talker="GN")
+            data += nmea.encode_rmc(sod, lat, lon, speed, course, utc.date(), status="A", mode="E" if dr else "A",
+                                    talker="GN")
+            self.send(rec.arrival_ps, data)
+
+    def on_fix(self, fix: NavFix) -> None:
+        if not self.binary:
+            return
+        msg = hp.GpsFix(
+            gps_time_ps=fix.epoch_s * 10**12,
+            arrival_time_ps=fix.arrival_ps,
+            latitude_deg_e9=round(fix.lat_deg * 1e9), longitude_deg_e9=round(fix.lon_deg * 1e9),
+            altitude_mm=round(self.origin.alt_m * 1000),
+            speed_mps_e4=round((fix.speed_mps or 0.0) * 1e4),
+            course_bam32=hp.rad_to_bam32(math.radians(fix.course_deg or 0.0)),
+            hdop_e2=min(0xFFFF, round((fix.hdop or 0.0) * 100)),
+            fix_quality=min(255, fix.quality or 0), satellites=min(255, fix.satellites or 0),
+            matched_pps=fix.epoch_ps is not None,
+        )
+        self.send(fix.arrival_ps, msg.encode())
+
+    # ------------------------------------------------------------------ in
+
+    def receive(self, t_ps: int, data: bytes) -> None:
+        """Bytes from the host (the UART2 receive handler's read)."""
+        for item in self.commands.feed(data):
+            self.command_id = (self.command_id + 1) & 0xFFFF or 1
+            if isinstance(item, hp.Command):
+                self._execute(t_ps, item)
+            else:
+                code = hp.ResultCode.for_reason(getattr(item, "reason", "") or "")
+                self.send(t_ps, hp.CommandReply(self.command_id, code, str(item)[:64].encode("ascii", "replace").decode()).encode())
+
+    def _execute(self, t_ps: int, cmd: hp.Command) -> None:
+        nav = self.nav
+        if cmd.name == "status":
+            self.send(t_ps, self.status(t_ps, reply_to=self.command_id).encode())
+            self.send(t_ps, hp.CommandReply(self.command_id, hp.ResultCode.OK, "status").encode())
+        elif cmd.name == "sync":
+            nav.set_mode(cmd.argument)
+            self.send(t_ps, hp.CommandReply(self.command_id, hp.ResultCode.OK, f"sync {cmd.argument}").encode())
+        elif cmd.name == "reset":
+            nav.soft_reset()
+            self.send(t_ps, hp.CommandReply(self.command_id, hp.ResultCode.OK, "reset").encode())
+
+    def status(self, t_ps: int, reply_to: int = 0) -> hp.Status:
+        c = self.nav.counters
+        flt = self.filter
+        u32 = 0xFFFFFFFF
+        ekf_updates = flt.fixes_used if flt is not None else 0
+        ekf_rej = sum(flt.ekf.fixed.stats.rejected.values()) if flt is not None else 0
+        return hp.Status(
+            reply_to=reply_to,
+            uptime_ms=min(u32, t_ps // 10**9),
+            sync_mode=_SYNC[self.nav.mode],
+            sets_received=min(u32, c.sets_received), sets_lost=min(u32, c.sets_lost),
+            frames_crc_failed=min(u32, c.frames_crc_failed), nmea_accepted=min(u32, c.nmea_accepted),
+            nmea_rejected=min(u32, c.nmea_rejected), fixes_unmatched=min(u32, c.fixes_unmatched),
+            ekf_updates=min(u32, ekf_updates), ekf_rejections=min(u32, ekf_rej),
+            cpu_load_permille=min(1000, round(self.cpu.load_percent(max(t_ps, 1)) * 10)),
+            max_irq_latency_ns=min(u32, self.cpu.max_latency_ps // 1000),
+        )

@@ -1,0 +1,146 @@
+"""The insfil command: exit codes, one-line errors, outputs, determinism, round trips."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from emulator.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = str(ROOT) + os.pathsep + e.get("PYTHONPATH", "")
+    if env:
+        e.update(env)
+    return subprocess.run([sys.executable, "-m", "emulator.cli", *args], capture_output=True, text=True,
+                          cwd=cwd or ROOT, env=e, timeout=300)
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out.startswith("insfil 0.")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["run", "--set", "sync.mode=perpps", "--out", "{tmp}/a"],
+         r"^--set: sync\.mode: 'perpps' is not allowed; expected one of 'per-pps', 'single', 'pps-timestamp' \(did you mean 'per-pps'\?\)$"),
+        (["run", "no_such_scenario", "--out", "{tmp}/b"], r"^no_such_scenario: .*"),
+        (["run", "--set", "noequals", "--out", "{tmp}/c"], r"^--set: .*"),
+        (["validate", "{tmp}/bad.toml"], r"^.*bad\.toml: line 1, column \d+: .*"),
+        (["run", "--set", "run.duration_s=-5", "--out", "{tmp}/d"], r"^--set: run\.duration_s: .*"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_no_traceback(tmp_path, capsys, args, message):
+    (tmp_path / "bad.toml").write_text("[run\nduration_s = 5\n")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    import re
+
+    assert re.match(message, lines[0]), lines[0]
+
+
+def test_out_refuses_a_foreign_non_empty_directory_without_force(tmp_path, capsys):
+    (tmp_path / "precious.txt").write_text("mine")
+    code = main(["run", "--set", "run.duration_s=1", "--out", str(tmp_path), "--quiet", "--no-plots"])
+    assert code == 2
+    assert "use --force" in capsys.readouterr().err
+    assert main(["run", "--set", "run.duration_s=1", "--out", str(tmp_path), "--quiet", "--no-plots", "--force"]) == 0
+    assert (tmp_path / "precious.txt").read_text() == "mine"
+    # an insfil output directory may be written again without --force
+    assert main(["run", "--set", "run.duration_s=1", "--out", str(tmp_path), "--quiet", "--no-plots"]) == 0
+
+
+def test_run_leaves_the_contract_files(tmp_path):
+    out = tmp_path / "out"
+    assert main(["run", "stadium_paper", "--set", "run.duration_s=3", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    for name in ("summary.json", "run_info.json", "scenario.resolved.toml", "timeseries/sync.csv", "timeseries/gps.csv"):
+        assert (out / name).exists(), name
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "complete" and s["duration_s"] == 3.0
+    assert s["sync"]["sets_total"] == 30 and s["link"]["frames_sent"] == 30
+    info = json.loads((out / "run_info.json").read_text())
+    assert info["realtime_factor"] > 0 and "wall_s" in info
+
+
+def test_resolved_scenario_reproduces_a_byte_identical_summary(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", "stadium_paper", "--set", "run.duration_s=4", "--set", "clocks.inertial.ppm=20",
+                 "--out", str(a), "--quiet", "--no-plots"]) == 0
+    assert main(["run", str(a / "scenario.resolved.toml"), "--out", str(b), "--quiet", "--no-plots"]) == 0
+    sa = json.loads((a / "summary.json").read_text())
+    sb = json.loads((b / "summary.json").read_text())
+    sa.pop("scenario"), sb.pop("scenario")  # the name is the file's
+    assert sa == sb
+    assert (a / "timeseries" / "sync.csv").read_bytes() == (b / "timeseries" / "sync.csv").read_bytes()
+
+
+def test_same_seed_byte_identical_across_hash_seeds(tmp_path):
+    outs = []
+    for h in ("1", "2"):
+        out = tmp_path / f"h{h}"
+        r = run_cli("run", "stadium_paper", "--set", "run.duration_s=4", "--out", str(out), "--quiet", "--no-plots",
+                    env={"PYTHONHASHSEED": h})
+        assert r.returncode == 0, r.stderr
+        outs.append(out)
+    for name in ("summary.json", "timeseries/sync.csv", "timeseries/gps.csv", "timeseries/ekf.csv"):
+        assert (outs[0] / name).read_bytes() == (outs[1] / name).read_bytes(), name
+
+
+def test_another_seed_changes_the_outputs(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", "--set", "run.duration_s=3", "--out", str(a), "--quiet", "--no-plots"]) == 0
+    assert main(["run", "--set", "run.duration_s=3", "--seed", "7", "--out", str(b), "--quiet", "--no-plots"]) == 0
+    assert (a / "timeseries" / "sync.csv").read_bytes() != (b / "timeseries" / "sync.csv").read_bytes()
+
+
+def test_bundled_scenario_by_name_from_an_empty_directory(tmp_path):
+    r = run_cli("run", "stadium_paper", "--set", "run.duration_s=2", "--out", "o", "--quiet", "--no-plots", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "o" / "summary.json").exists()
+
+
+def test_list_and_validate_bundled(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "stadium_paper" in out and "sync_drift" in out
+    scen = sorted(str(p) for p in (ROOT / "scenarios").glob("*.toml"))
+    assert main(["validate", *scen]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_compare_sync_writes_compare_json(tmp_path, capsys):
+    assert main(["compare-sync", "sync_drift", "--set", "run.duration_s=20", "--out", str(tmp_path), "--quiet"]) == 0
+    data = json.loads((tmp_path / "compare.json").read_text())
+    assert set(data["modes"]) == {"per-pps", "single", "pps-timestamp"}
+    single = data["modes"]["single"]["error_us"]["max_abs"]
+    per_pps = data["modes"]["per-pps"]["error_us"]["max_abs"]
+    assert single > 10 * per_pps  # 100 ppm x 20 s = 2 ms against tens of us
+    assert "per-pps" in capsys.readouterr().out
+
+
+def test_nmea_command_writes_a_parseable_log(tmp_path):
+    from protocol.nmea import NmeaStreamDecoder
+
+    out = tmp_path / "gps.log"
+    assert main(["nmea", "--duration", "5", "--out", str(out)]) == 0
+    dec = NmeaStreamDecoder()
+    recs = dec.feed(out.read_bytes())
+    assert len(recs) == 5 * 4
+    assert set(dec.rejected) <= {"comment"}

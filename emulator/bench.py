@@ -41,6 +41,11 @@ from firmware_model.nav_ekf import FilterTask
 from firmware_model.nav_host import HostPort
 
 GPS_UART_HZ = 1_843_200  # the receiver's UART clock (a TCXO); divides to every NMEA baud
+#: AD7739 channel setup RNG2..0 for each scenario range name (2.5 V reference)
+ADC_RANGE_BITS = {
+    "bipolar-1.25": 0b000, "unipolar-1.25": 0b001, "bipolar-0.625": 0b010,
+    "unipolar-0.625": 0b011, "bipolar-2.5": 0b100, "unipolar-2.5": 0b101,
+}
 
 
 # --------------------------------------------------------------------------- building blocks
@@ -410,10 +415,9 @@ class Bench:
 
         # the inertial board
         ib = s.inertial_board
-        ranges = {"+-1.25": 0b000, "0-1.25": 0b001, "+-0.625": 0b010, "0-0.625": 0b011, "+-2.5": 0b100, "0-2.5": 0b101}
-        rng_bits = tuple(ranges.get(r, 0b000) if isinstance(r, str) else int(r) for r in s.adc.ranges)
+        rng_bits = tuple(ADC_RANGE_BITS[r] for r in s.adc.ranges)
         if len(rng_bits) < 4:
-            rng_bits = (0b000, 0b000, 0b000, 0b100)
+            raise ValueError(f"the inertial firmware reads four channels; adc.ranges has {len(rng_bits)}")
         self.inertial_cfg = InertialFirmwareConfig(
             sync_mode=s.sync.mode,
             sets_per_cycle=ib.sets_per_cycle,

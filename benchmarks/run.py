@@ -75,7 +75,54 @@ def bench_uart(n: int = 200_000) -> dict[str, float]:
     return {"uart_bytes": got[0], "uart_bytes_per_s": got[0] / wall, "uart_fast_path_fraction": rx.fast_path / max(1, got[0])}
 
 
-BENCHES = {"kernel": bench_kernel, "uart": bench_uart}
+def _full_run(overrides: list[str]) -> tuple[float, float]:
+    """(realtime factor, wall s) of a whole-process `insfil run` of stadium_paper, 600 s."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "emulator.cli", "run", "stadium_paper", "--quiet", "--no-plots",
+             "--out", d, *sum((["--set", o] for o in overrides), [])],
+            check=True, cwd=ROOT,
+        )
+        wall = time.perf_counter() - t0
+    return 600.0 / wall, wall
+
+
+def bench_full() -> dict[str, float]:
+    """The performance issue's targets: whole-process real-time factors of the 600 s run."""
+    rtf_exp, wall_exp = _full_run(["ekf.model=exponential"])
+    rtf_off, wall_off = _full_run(["ekf.enabled=false"])
+    return {
+        "realtime_factor_ekf_exponential": rtf_exp, "wall_s_ekf_exponential": wall_exp,
+        "realtime_factor_ekf_off": rtf_off, "wall_s_ekf_off": wall_off,
+    }
+
+
+def bench_ekf(steps: int = 2000) -> dict[str, float]:
+    """EKF steps/s, fixed point and float64, both models (time updates only)."""
+    from firmware_model.ekf import NavigationEkf
+    from firmware_model.ekf_model import EkfConfig
+
+    out: dict[str, float] = {}
+    for model in ("bias-scale", "exponential"):
+        for kind in ("fixed", "float"):
+            cfg = EkfConfig(model=model)
+            f = NavigationEkf.fixed_point(cfg) if kind == "fixed" else NavigationEkf.float64(cfg)
+            from firmware_model.ekf import GpsFix
+
+            f.time_update(0.0, 0.0, 0.0, 0.1)
+            f.measurement_update(GpsFix(0.0, 0.0, 0.0, 5.0, 0.0))
+            t0 = time.perf_counter()
+            for i in range(1, steps + 1):
+                f.time_update(i * 0.1, 0.01, 0.001, 0.1)
+            out[f"ekf_{model}_{kind}_steps_per_s"] = steps / (time.perf_counter() - t0)
+    return out
+
+
+BENCHES = {"kernel": bench_kernel, "uart": bench_uart, "ekf": bench_ekf, "full": bench_full}
 
 
 def main() -> int:

@@ -171,8 +171,28 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
 
 
 def ekf_config(s: Scenario) -> EkfConfig:
-    """The filter's build-time configuration from the scenario's [ekf] table."""
+    """The filter's build-time configuration from the scenario's [ekf] table.
+
+    Only [ekf] keys reach the filter: the firmware cannot know the sensors' true errors
+    (the [sensors] tables are the truth). R_θ is the constant ``sigma_course_deg`` (the
+    emulated receiver's course noise does not grow when slow); ``v_min_mps`` is the speed
+    below which the course is not fused. The exponential model's prior is the nominal
+    warm-up of :class:`firmware_model.nav_ekf.NominalWarmup` (HARDWARE.md mid-values),
+    or the [ekf] keys ``warmup_accel_c1_mg``, ``warmup_accel_tau_s``, ``warmup_gyro_c1_dps``,
+    ``warmup_gyro_tau_s`` where the schema has them.
+    """
+    from firmware_model.nav_ekf import NominalWarmup
+
     e = s.ekf
+    nominal = NominalWarmup()
+    acc_c1 = getattr(e, "warmup_accel_c1_mg", None)
+    acc_c1_mps2 = nominal.accel_c1_mps2 if acc_c1 is None else acc_c1 * 1e-3 * 9.80665
+    acc_tau = getattr(e, "warmup_accel_tau_s", None) or nominal.accel_tau_s
+    gyro_c1 = getattr(e, "warmup_gyro_c1_dps", None)
+    gyro_c1_rps = nominal.gyro_c1_rps if gyro_c1 is None else math.radians(gyro_c1)
+    gyro_tau = getattr(e, "warmup_gyro_tau_s", None) or nominal.gyro_tau_s
+    frac = nominal.amplitude_sigma_fraction
+    floor = min(1.0, max(e.v_min_mps, 0.1))
     return EkfConfig(
         model=e.model,
         accel_noise_mps2=e.sigma_accel_mps2,
@@ -186,11 +206,18 @@ def ekf_config(s: Scenario) -> EkfConfig:
         init_course_sigma_rad=math.radians(e.init_sigma_heading_deg),
         gps_position_sigma_m=e.sigma_pos_m,
         gps_speed_sigma_mps=e.sigma_speed_mps,
-        course_speed_floor_mps=max(e.v_min_mps, 0.1),
+        gps_course_sigma_rad=math.radians(e.sigma_course_deg),
+        course_velocity_noise=False,
+        course_min_speed_mps=max(e.v_min_mps, floor),
+        course_speed_floor_mps=floor,
         gate_sigma=e.gate_sigma,
         delay_compensation=e.delay_compensation,
-        accel_exp_time_const_s=s.sensors.accelerometer.warmup_tau_s,
-        gyro_exp_time_const_s=s.sensors.gyro.warmup_tau_s,
+        accel_exp_amp0_mps2=acc_c1_mps2 if acc_c1_mps2 != 0.0 else 1e-6,
+        gyro_exp_amp0_rps=gyro_c1_rps if gyro_c1_rps != 0.0 else 1e-7,
+        init_accel_exp_amp_sigma_mps2=max(abs(acc_c1_mps2) * frac, 1e-5),
+        init_gyro_exp_amp_sigma_rps=max(abs(gyro_c1_rps) * frac, 1e-6),
+        accel_exp_time_const_s=acc_tau,
+        gyro_exp_time_const_s=gyro_tau,
     )
 
 
@@ -380,6 +407,7 @@ class Bench:
         self.inertial_rx = UartReceiver(k, inertial_baud, fmt, self.down_wire, self.inertial_serial.receive, "inertial.rx")
         self.nav_link_uart = Uart16550(k, nav_link_baud, fmt, trigger_level=s.link.rx_trigger_level, name="nav.uart1")
         self.nav_link_rx = UartReceiver(k, nav_link_baud, fmt, self.up_wire, self.nav_link_uart.receive, "nav.uart1.rx")
+        self.nav_link_rx.batch_sink = self.nav_link_uart.receive_batch
 
         # GPS: receiver UART to nav UART0
         nmea_fmt = FrameFormat()
@@ -390,6 +418,7 @@ class Bench:
         nav_gps_baud = lpc_baud(self.pclk, dl, da, mu, "nav.uart0")
         self.nav_gps_uart = Uart16550(k, nav_gps_baud, nmea_fmt, trigger_level=1, name="nav.uart0")
         self.nav_gps_rx = UartReceiver(k, nav_gps_baud, nmea_fmt, self.gps_wire, self.nav_gps_uart.receive, "nav.uart0.rx")
+        self.nav_gps_rx.batch_sink = self.nav_gps_uart.receive_batch
         self.pps = DigitalLine("pps")
         g = s.gps
         self.gps = GpsReceiver(

@@ -135,9 +135,12 @@ class ScenarioError(EmulatorError, ValueError):
     def __str__(self) -> str:
         parts = [p for p in (self.file, self.position or self.key_path) if p]
         parts.append(f"{self.problem}; expected {self.allowed}")
-        text = ": ".join(parts)
+        text = ": ".join(str(p) for p in parts)
         if self.suggestion is not None:
             text += f" (did you mean {show(self.suggestion)}?)"
+        # one line, always: a key or value with control characters is shown escaped
+        if not text.isprintable():
+            text = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text)
         return text
 
     def __reduce__(self) -> tuple[Any, ...]:

@@ -30,7 +30,9 @@ import numpy as np
 
 from emulator import __version__
 from emulator.bench import Bench
+from emulator.outputs.captures import captures_for_run
 from emulator.outputs.timeseries import TimeSeries
+from emulator.outputs.vcd import trace_for_run
 from emulator.scenario import load_scenario, write_resolved
 from emulator.schema import Scenario
 from emulator.sim.time import PS_PER_S, PS_PER_US
@@ -173,6 +175,8 @@ def execute(
     if series is not None:
         bench.attach_timeseries(series)
     bench.start()
+    trace = trace_for_run(bench, out_dir)  # None unless run.trace and an output directory
+    captures = captures_for_run(bench, out_dir)  # None unless run.captures
     caught: list[int] = []
     old_handlers: dict[int, Any] = {}
     if handle_signals:
@@ -203,6 +207,10 @@ def execute(
         bench.finish(elapsed)
         if series is not None:
             series.close()
+        if trace is not None:
+            trace.close()
+        if captures is not None:
+            captures.close()
     summary = build_summary(bench, status, elapsed)
     wall = time.monotonic() - t_wall0
     if out_dir is not None:

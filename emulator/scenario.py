@@ -507,6 +507,22 @@ def load_scenario(
         raw, file, name = _read(source)
     else:
         raise TypeError(f"a scenario source is a path, a bundled name or a mapping, not {type(source).__name__}")
+    # [resolved] is written by dump_resolved: the original name and the loader's notes,
+    # so a resolved scenario run again reproduces the original's summary.json exactly
+    carried_notes: list[str] = []
+    resolved = raw.pop(RESOLVED_TABLE, None)
+    if resolved is not None:
+        ok = isinstance(resolved, dict) and set(resolved) <= {"name", "notes"}
+        ok = ok and isinstance(resolved.get("name", ""), str)
+        ok = ok and isinstance(resolved.get("notes", []), list) and all(isinstance(n, str) for n in resolved.get("notes", []))
+        if not ok:
+            raise ScenarioTypeError(
+                f"{show(resolved)} is not what the resolved-scenario writer puts there",
+                "a table with name (a string) and notes (an array of strings)",
+                file=file, key_path=RESOLVED_TABLE, value=resolved,
+            )
+        name = resolved.get("name", name)
+        carried_notes = list(resolved.get("notes", []))
     overridden: list[str] = []
     for text in overrides:
         path, value = parse_override(text)
@@ -523,9 +539,9 @@ def load_scenario(
         built: Scenario = v.table(Scenario, raw, "", "the scenario")
         for rule in CHECKS:
             rule(built)
-        notes = list(v.notes)
+        notes = carried_notes + [n for n in v.notes if n not in carried_notes]
         for advise in ADVISORIES:
-            notes += advise(built)
+            notes += [n for n in advise(built) if n not in notes]
     except ScenarioError as err:
         if err.file is None:
             err.file = v.origin(err.key_path)
@@ -653,6 +669,10 @@ def dumps(data: Mapping[str, Any], comments: Iterable[str] = ()) -> str:
     return "\n".join(lines + body) + "\n"
 
 
+RESOLVED_TABLE = "resolved"
+"""Top-level table of a resolved scenario: the original scenario's name and notes."""
+
+
 def dump_resolved(scenario: Scenario) -> str:
     """The scenario as TOML with every key: ``load_scenario`` of it gives an equal Scenario."""
     comments = [
@@ -663,11 +683,9 @@ def dump_resolved(scenario: Scenario) -> str:
     unset = [p for p, f in iter_keys() if f.metadata["kind"].to_toml(_get(scenario, p)) is None]
     if unset:
         comments.append("Unset (left out; see docs/scenarios.md for what that means): " + ", ".join(unset) + ".")
-    if scenario.notes:
-        comments.append("")
-        comments.append("notes:")
-        comments += [f"  {n}" for n in scenario.notes]
-    return dumps(scenario_to_dict(scenario), comments)
+    data = scenario_to_dict(scenario)
+    data[RESOLVED_TABLE] = {"name": scenario.name, "notes": list(scenario.notes)}
+    return dumps(data, comments)
 
 
 def _get(obj: Any, path: str) -> Any:

@@ -7,7 +7,8 @@ model decides *when* it runs:
 * An interrupt requested at time t starts its body after the entry latency
   (``irq_entry_cycles``), or when the handler that holds the CPU finishes (no nesting among
   IRQs, as on an ARM7 with a plainly configured VIC and on an 8051 at one priority level).
-  A fast interrupt (FIQ) preempts an IRQ handler, which is delayed by the FIQ's length.
+  A fast interrupt (FIQ) preempts IRQ handlers and is not delayed by them (the IRQ it
+  interrupts is not lengthened in this model: FIQ handlers are short and rare).
 * Background work (the EKF step, NMEA parsing in the main loop) runs when no handler holds
   the CPU; handlers that arrive meanwhile lengthen it by their own duration.
 * Every start and end instant falls on an edge of the CPU's own clock, so a drifting
@@ -21,6 +22,7 @@ kernel guarantees).
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 from emulator.sim.clock import ClockLike
@@ -62,6 +64,7 @@ class Cpu:
     max_latency_ps: int = 0
     handlers: dict[str, HandlerStats] = field(default_factory=dict)
     task_busy_until_ps: int = 0
+    _irq_busy: list = field(default_factory=list)  # (begin, end) of IRQ handlers, sorted
 
     def __post_init__(self) -> None:
         for label, v in (
@@ -82,6 +85,25 @@ class Cpu:
         """The instant ``cycles`` CPU cycles after the first edge at or after t."""
         return self.clock.time_of_cycle(self.edge_at_or_after(t_ps) + cycles)
 
+    def _irq_free_from(self, t_ps: int) -> int:
+        """The first instant at or after t not inside a known IRQ handler.
+
+        Handlers are kept as intervals, so a request that the bench hands over after a later
+        one (the bytes of a message delivered in one batch) still finds the CPU as it was
+        at its own instant."""
+        busy = self._irq_busy
+        i = bisect.bisect_right(busy, (t_ps, 1 << 62)) - 1
+        if i < 0:
+            i = 0
+        while i < len(busy):
+            s, e = busy[i]
+            if s <= t_ps < e:
+                t_ps = e
+            elif s > t_ps:
+                break
+            i += 1
+        return t_ps
+
     def interrupt(self, t_request_ps: int, cycles: int, name: str, *, fiq: bool = False) -> tuple[int, int]:
         """Run a handler of ``cycles`` requested at t; returns (body start, end) in ps."""
         if cycles < 0:
@@ -93,18 +115,20 @@ class Cpu:
         if fiq:
             if self.fiq_busy_until_ps > begin:
                 begin = self.fiq_busy_until_ps
-        elif self.busy_until_ps > begin:
-            begin = self.busy_until_ps
+        else:
+            begin = self._irq_free_from(begin)
         c0 = self.edge_at_or_after(begin) + entry
         start = self.clock.time_of_cycle(c0)
         end = self.clock.time_of_cycle(c0 + cycles)
         if fiq:
             self.fiq_busy_until_ps = end
-            # an IRQ handler in progress is pushed back by the FIQ's length
-            if self.busy_until_ps > t_request_ps:
-                self.busy_until_ps += end - t_request_ps
         else:
-            self.busy_until_ps = end
+            busy = self._irq_busy
+            bisect.insort(busy, (begin, end))
+            if len(busy) > 4096:
+                del busy[:2048]
+            if end > self.busy_until_ps:
+                self.busy_until_ps = end
         if self.task_busy_until_ps > t_request_ps:
             self.task_busy_until_ps += end - max(begin, t_request_ps)
         self.busy_cycles += cycles + entry

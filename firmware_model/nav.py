@@ -48,7 +48,7 @@ from emulator.sim.kernel import Kernel
 from emulator.sim.time import PS_PER_S
 from firmware_model.mcu import CaptureTimer, Cpu
 from protocol import nmea
-from protocol.inertial import START_CHAR, FrameFlags, InertialFrameDecoder, SampleSetFrame
+from protocol.inertial import FRAME_LENGTH, START_CHAR, FrameFlags, InertialFrameDecoder, SampleSetFrame
 
 SYNC_MODES = ("per-pps", "single", "pps-timestamp")
 
@@ -201,6 +201,8 @@ class NavFirmware:
         self.counters = NavCounters()
         link_rx.on_interrupt = self._link_interrupt
         gps_rx.on_interrupt = self._gps_interrupt
+        link_rx.on_batch = self._link_batch
+        gps_rx.on_batch = self._gps_batch
         # listeners (the bench's metrics, the host port, the EKF glue)
         self.on_set: list[Callable[[AssignedSet], None]] = []
         self.on_fix: list[Callable[[NavFix], None]] = []
@@ -262,6 +264,41 @@ class NavFirmware:
         self.counters.frames_crc_failed += self.decoder.frames_crc_failed - before
         for frame in frames:
             self._frame(frame, start)
+
+    def _handler_starts(self, items: list[tuple[int, int, int]], name: str) -> list[int]:
+        """One receive interrupt per byte (trigger level 1), each at its byte's arrival."""
+        cfg = self.cfg
+        cycles = cfg.uart_rx_handler_cycles + cfg.uart_rx_cycles_per_byte
+        irq = self.cpu.interrupt
+        return [irq(t, cycles, name)[0] for t, _, _ in items]
+
+    def _link_batch(self, items: list[tuple[int, int, int]]) -> None:
+        """UART1: a message's bytes, each read by its own handler; frames decoded as they complete."""
+        starts = self._handler_starts(items, "uart1")
+        base = self.decoder.bytes_received
+        before = self.decoder.frames_crc_failed
+        located = self.decoder.feed_located(bytes(b for _, b, _ in items))
+        self.counters.frames_crc_failed += self.decoder.frames_crc_failed - before
+        n = len(items)
+        for loc in located:
+            last = loc.offset + FRAME_LENGTH - 1 - base
+            self._frame(loc.frame, starts[min(max(last, 0), n - 1)])
+
+    def _gps_batch(self, items: list[tuple[int, int, int]]) -> None:
+        """UART0: a sentence's bytes; each sentence is handled when its last byte is read."""
+        starts = self._handler_starts(items, "uart0")
+        base = self.nmea.position
+        data = bytes(b for _, b, _ in items)
+        self.cpu.task(starts[-1], self.cfg.nmea_cycles_per_byte * len(data), "nmea")
+        records = self.nmea.feed(data)
+        c = self.counters
+        c.nmea_rejected = sum(self.nmea.rejected.values())
+        c.rejections = dict(self.nmea.rejected)
+        n = len(items)
+        for rec in records:
+            c.nmea_accepted += 1
+            last = rec.offset + len(rec.raw) - 1 - base
+            self._sentence(rec.sentence, starts[min(max(last, 0), n - 1)])
 
     def _frame(self, frame: SampleSetFrame, t_handler_ps: int) -> None:
         cfg = self.cfg

@@ -14,6 +14,17 @@ from protocol import host as hp
 from protocol.host import encode_command
 
 
+ERRORS_OFF = [
+    "sensors.accelerometer.bias_mg=[0,0,0]", "sensors.accelerometer.scale_error_ppm=[0,0,0]",
+    "sensors.accelerometer.cross_axis_pct=0", "sensors.accelerometer.warmup_c1_mg=0",
+    "sensors.accelerometer.warmup_c2_mg=0", "sensors.accelerometer.tempco_bias_mg_per_c=[0,0,0]",
+    "sensors.accelerometer.tempco_scale_ppm_per_c=0",
+    "sensors.gyro.bias_dps=0", "sensors.gyro.scale_error_ppm=0", "sensors.gyro.warmup_c1_dps=0",
+    "sensors.gyro.warmup_c2_dps=0", "sensors.gyro.turn_on_sigma_dps=0", "sensors.gyro.g_sensitivity_dps_per_g=0",
+    "sensors.gyro.tempco_dps_per_c=0",
+]
+
+
 def build(overrides: list[str], name: str = "stadium_paper") -> Bench:
     return Bench(load_scenario(name, overrides))
 
@@ -112,12 +123,7 @@ def test_fw_and_chop_change_the_measured_conversion_times(fw, chop, expected_us)
 
 def test_a_level_board_at_rest_reads_one_g_down_through_the_adc():
     """Codes decoded back to units agree with the truth within noise + 1 LSB (errors off)."""
-    bench = build([
-        "run.duration_s=3", "ekf.enabled=false", "vehicle.start_delay_s=100",
-        "sensors.accelerometer.warmup_c1_mg=0", "sensors.accelerometer.tempco_bias_mg_per_c=[0,0,0]",
-        "sensors.gyro.warmup_c1_dps=0", "sensors.gyro.turn_on_sigma_dps=0", "sensors.gyro.g_sensitivity_dps_per_g=0",
-        "sensors.gyro.tempco_dps_per_c=0",
-    ])
+    bench = build(["run.duration_s=3", "ekf.enabled=false", "vehicle.start_delay_s=100", *ERRORS_OFF])
     codes = []
     bench.nav.on_set.append(lambda rec: codes.append(rec.frame.codes))
     bench.start()
@@ -146,7 +152,7 @@ def test_a_level_board_at_rest_reads_one_g_down_through_the_adc():
 
 def test_on_the_arc_yaw_rate_and_lateral_acceleration_are_v2_over_r():
     """Clockwise stadium: turning right, yaw rate +v/R (clockwise positive), lateral +v^2/R."""
-    bench = build(["run.duration_s=60", "ekf.enabled=false", "vehicle.direction=clockwise"])
+    bench = build(["run.duration_s=60", "ekf.enabled=false", "vehicle.direction=clockwise", *ERRORS_OFF])
     rows = []
     bench.nav.on_set.append(lambda rec: rows.append((rec.assigned_ps[0] / PS_PER_S, rec.frame.codes)))
     bench.start()
@@ -159,7 +165,7 @@ def test_on_the_arc_yaw_rate_and_lateral_acceleration_are_v2_over_r():
         v, r = st.speed_mps, 1 / abs(st.curvature_per_m)
         rate_dps = (codes[3] - 2**23) * (2.5 / 2**23) / 0.0125
         ay_g = (codes[1] - 2**23) * (1.25 / 2**23) / 0.66
-        assert rate_dps == pytest.approx(math.degrees(v / r), abs=1.5)  # noise, g-sensitivity, warm-up
-        assert ay_g * 9.80665 == pytest.approx(v * v / r, abs=0.05)
+        assert rate_dps == pytest.approx(math.degrees(v / r), abs=4 * 0.40)  # 4 sigma of the sampled noise
+        assert ay_g * 9.80665 == pytest.approx(v * v / r, abs=4 * 0.75e-3 * 9.80665)
         checked += 1
     assert checked > 20

@@ -220,9 +220,10 @@ def test_intervals_are_clipped_and_dropped_with_notes() -> None:
         "faults[0] (unplug): [25.0, 35.0] clipped to [25.0, 30.0] (run.duration_s = 30)",
         "faults[1] (inertial-reset): at 30 s dropped: it starts at or after the end of the run (run.duration_s = 30)",
     )
-    # the clipped scenario is what runs: its resolved file needs no more clipping
+    # the clipped scenario is what runs: its resolved file needs no more clipping, and
+    # carries the original notes (and name) so that its summary.json is the same
     again = reload(s)
-    assert again == s and again.notes == ()
+    assert again == s and again.notes == s.notes
 
 
 def test_trace_window_is_clipped_to_its_own_section_duration() -> None:
@@ -250,7 +251,8 @@ def test_resolved_file_round_trip(tmp_path: Path, name: str) -> None:
     write_resolved(s, out)
     again = load_scenario(out)
     assert again == s
-    assert again.name == "scenario.resolved"
+    assert again.name == name  # carried in [resolved]
+    assert again.notes == s.notes
     text = out.read_text(encoding="utf-8")
     assert text.startswith(f"# insfil resolved scenario: {name} (from {name})\n")
     assert "gps.outages[0]: [5.0, 25.0] clipped to [5.0, 20.0]" in text

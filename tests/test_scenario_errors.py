@@ -25,7 +25,7 @@ from emulator.errors import (
     ScenarioTypeError,
     UnknownKeyError,
 )
-from emulator.scenario import load_scenario
+from emulator.scenario import list_bundled, load_scenario
 
 RUN_KEYS = "'duration_s', 'seed', 'trace', 'trace_window_s', 'captures', 'timeseries', 'timeseries_decimation'"
 SECTIONS = "'run', 'vehicle', 'sensors', 'adc', 'clocks', 'link', 'gps', 'sync', 'ekf', 'host', 'nav', 'inertial_board', 'faults'"
@@ -245,16 +245,17 @@ def test_at_least_thirty_cases() -> None:
 def test_missing_file_names_bundled_and_suggests(tmp_path: Path) -> None:
     with pytest.raises(ScenarioNotFoundError) as info:
         load_scenario("stadiumpaper")
+    names = ", ".join(repr(n) for n, _ in list_bundled())
     assert str(info.value) == (
         "stadiumpaper: not a file or a bundled scenario; expected a path to a TOML file or a bundled scenario name: "
-        "'stadium_paper', 'sync_drift' (did you mean 'stadium_paper'?)"
+        f"{names} (did you mean 'stadium_paper'?)"
     )
     missing = tmp_path / "nope.toml"
     with pytest.raises(ScenarioNotFoundError) as info:
         load_scenario(missing)
     assert re.fullmatch(
         re.escape(f"{missing}: not a file or a bundled scenario; expected a path to a TOML file or a bundled scenario name: ")
-        + r"'stadium_paper', 'sync_drift'.*",
+        + r".*'stadium_paper', .*'sync_drift'.*",
         str(info.value),
     )
     assert isinstance(info.value, FileNotFoundError)

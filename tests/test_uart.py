@@ -192,6 +192,23 @@ def test_write_to_idle_transmitter_waits_for_next_bit_edge():
         assert abs(t_start - k * bit_ps) <= 1
 
 
+def test_a_message_is_delivered_in_one_batch_with_each_byte_at_its_own_time():
+    kernel, tx, rx, wire, got = make_link(rx_offset_ppm=120.0, rx_phase=0.3)
+    batches: list[list] = []
+    rx.batch_sink = batches.append
+    kernel.schedule(0, tx.write_bytes, bytes(range(23)))
+    kernel.schedule(10**10, tx.write_bytes, b"second message")
+    kernel.run()
+    assert [len(b) for b in batches] == [23, 14]
+    flat = [x for b in batches for x in b]
+    # the same bytes, times and flags as per-byte delivery
+    k2, tx2, rx2, w2, got2 = make_link(rx_offset_ppm=120.0, rx_phase=0.3)
+    k2.schedule(0, tx2.write_bytes, bytes(range(23)))
+    k2.schedule(10**10, tx2.write_bytes, b"second message")
+    k2.run()
+    assert flat == got2
+
+
 def test_loopback_matched_clocks_all_bytes():
     kernel, tx, rx, wire, got = make_link()
     data = bytes(range(256)) * 4
@@ -364,8 +381,10 @@ def test_stuck_low_line_is_a_break():
     ber=st.sampled_from([0.0, 0.0, 0.02, 0.2]),
     gappy=st.booleans(),
     seed=st.integers(0, 2**16),
+    batch=st.booleans(),
 )
-def test_byte_level_agrees_with_bit_level_reference(data, offset_ppm, phase, parity, stop_bits, ber, gappy, seed):
+def test_byte_level_agrees_with_bit_level_reference(data, offset_ppm, phase, parity, stop_bits, ber, gappy, seed, batch):
+    """Per-byte events and message batches both agree with the tick-by-tick reference."""
     fmt = FrameFormat(8, parity, stop_bits)
     kernel = Kernel()
     tx_clock = QuartzClock("tx", F_8051)
@@ -376,7 +395,9 @@ def test_byte_level_agrees_with_bit_level_reference(data, offset_ppm, phase, par
     tx = UartTransmitter(kernel, i8051_mode1_baud(tx_clock, 0xFF, 1), fmt, wire)
     got: list[tuple[int, int, int]] = []
     rx_baud = i8051_mode1_baud(rx_clock, 0xFF, 1)
-    UartReceiver(kernel, rx_baud, fmt, wire, lambda t, b, f: got.append((t, b, f)))
+    rx = UartReceiver(kernel, rx_baud, fmt, wire, lambda t, b, f: got.append((t, b, f)))
+    if batch:
+        rx.batch_sink = got.extend
     send_all(kernel, tx, data, gaps_ps=[seed % 9_000_000 + 1] * len(data) if gappy else None)
     frames = list(wire.frames)
     ref = reference_receive(frames, wire.level, rx_baud, fmt.bits_per_frame, fmt, frames[-1].end_ps)

@@ -44,6 +44,8 @@ class Uart16550:
         self.trigger_level = trigger_level
         self.fifo: deque[tuple[int, int, int]] = deque()  # (time_ps, byte, flags)
         self.on_interrupt: RxInterrupt | None = None
+        #: handler for :meth:`receive_batch` ([(time_ps, byte, flags)]), if the firmware has one
+        self.on_batch: Callable[[list[tuple[int, int, int]]], None] | None = None
         bit_ps = Fraction(10**12) / baud.nominal_baud
         self.cti_ps = int(cti_chars * fmt.bits_per_frame * bit_ps)
         self._cti_event: list | None = None
@@ -80,6 +82,18 @@ class Uart16550:
                 self.on_interrupt(t_ps, "RDA")
         if self.fifo:
             self._cti_event = self.kernel.schedule(t_ps + self.cti_ps, self._character_timeout)
+
+    def receive_batch(self, items: list[tuple[int, int, int]]) -> None:
+        """A message's clean bytes at once (trigger level 1: each would raise RDA on arrival
+        and be read by its handler before the next one comes). ``on_batch`` gets them with
+        their own arrival times; without it they go through :meth:`receive` one by one."""
+        if self.on_batch is None or self.trigger_level != 1 or self.fifo:
+            for t, b, f in items:
+                self.receive(t, b, f)
+            return
+        self.bytes_in += len(items)
+        self.rda_interrupts += len(items)
+        self.on_batch(items)
 
     def _character_timeout(self) -> None:
         self._cti_event = None

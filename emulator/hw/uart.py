@@ -175,7 +175,7 @@ def i8051_mode1_baud(osc: ClockLike, th1: int, smod: int = 1, name: str = "") ->
 class Frame:
     """One character on the wire: start tick of its transmitter and the line levels sent."""
 
-    __slots__ = ("baud", "n0", "levels", "start_ps", "end_ps", "_edges", "byte", "clean_before")
+    __slots__ = ("baud", "n0", "levels", "start_ps", "end_ps", "_edges", "byte", "clean_before", "burst_end")
 
     def __init__(
         self, baud: BaudGenerator, n0: int, levels: tuple[int, ...], byte: int, start_ps: int, end_ps: int
@@ -188,6 +188,7 @@ class Frame:
         self.end_ps = end_ps  # = baud.tick_time(n0 + 16 * len(levels))
         self._edges: list[int] | None = None
         self.clean_before = True  # the line is high just before start_ps
+        self.burst_end = True  # the last character of one write (a message): receivers may batch up to it
 
     def edges(self) -> list[int]:
         """Bit boundaries e_0..e_N (N = number of bits), ps."""
@@ -203,6 +204,55 @@ class Frame:
         return self.levels[j]
 
 
+@dataclass
+class WireFaultWindow:
+    """An interval of random faults on a wire, with its own tallies.
+
+    A character belongs to the window when its start edge lies in [start_ps, end_ps). It
+    is lost with probability ``drop_rate``; otherwise each of its bits (start, data,
+    parity, stop) is inverted with probability ``bit_error_rate``, independently of and
+    on top of the wire's own ``bit_error_rate`` (two inversions of one bit cancel, as on
+    a real line). The tallies count what this window did: characters seen, characters
+    with at least one bit inverted, bits inverted, characters dropped.
+    """
+
+    start_ps: int
+    end_ps: int
+    bit_error_rate: float = 0.0
+    drop_rate: float = 0.0
+    chars: int = 0
+    chars_hit: int = 0
+    bits_flipped: int = 0
+    chars_dropped: int = 0
+    #: the last character this window saw, the mask of the bits it inverted in it (bit j:
+    #: level j) and whether it dropped it, so an observer can tell this window's doing apart
+    last_char: "Frame | None" = None
+    last_mask: int = 0
+    last_dropped: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("start_ps", "end_ps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise UartConfigError(f"fault window {name} must be an int number of picoseconds, not {value!r}")
+        if self.end_ps < self.start_ps:
+            raise UartConfigError(f"fault window ends ({self.end_ps} ps) before it starts ({self.start_ps} ps)")
+        for name in ("bit_error_rate", "drop_rate"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise UartConfigError(f"fault window {name} must be a number, not {value!r}")
+            if not 0.0 <= value <= 1.0:
+                raise UartConfigError(f"fault window {name} {value!r} is not a probability (0..1)")
+
+    def contains(self, t_ps: int) -> bool:
+        """Whether a character starting at ``t_ps`` belongs to the window."""
+        return self.start_ps <= t_ps < self.end_ps
+
+
+WireMonitor = Callable[["Frame", int, bool], None]
+"""Called for every character a wire carries: (frame, mask of inverted bits, dropped)."""
+
+
 class Wire:
     """One direction of a serial cable: frames from one transmitter to one receiver.
 
@@ -210,7 +260,15 @@ class Wire:
     parity and stop bits alike); ``drop_rate`` loses whole characters; ``overrides`` are
     intervals during which the line is forced high (cable unplugged: an RS-232 receiver
     reads an open input as mark) or low (stuck, a break). Bursts are intervals with their
-    own bit error rate. All randomness comes from the wire's own stream.
+    own bit error rate. :class:`WireFaultWindow` intervals (:meth:`add_window`) add bit
+    errors and drops of their own and count what they did. All randomness comes from the
+    wire's own stream. A character that a forced level covers whole is not put on the
+    line at all (listeners still see it): the receiver could not see any of it, and a
+    long unplug must not pile characters up in front of a hunting receiver.
+
+    ``monitors`` see every character as it is committed, with the mask of its inverted
+    bits (bit j: level j of the frame differs from what the transmitter sent) and whether
+    it was dropped; they observe and must not change the frame.
     """
 
     def __init__(self, name: str, rng: np.random.Generator | None = None) -> None:
@@ -220,6 +278,8 @@ class Wire:
         self.drop_rate = 0.0
         self.bursts: list[tuple[int, int, float]] = []  # (start_ps, end_ps, ber)
         self.overrides: list[tuple[int, int, int]] = []  # (start_ps, end_ps, level)
+        self.windows: list[WireFaultWindow] = []
+        self.monitors: list[WireMonitor] = []
         self.frames: deque[Frame] = deque()
         self.receiver: UartReceiver | None = None
         self.listeners: list[Callable[[Frame], None]] = []
@@ -227,8 +287,42 @@ class Wire:
         self.frames_dropped = 0
         self.bits_flipped = 0
         self.frames_corrupted = 0
+        self.frames_masked = 0  # characters sent while the line was forced for all of them
         self._last_end = -1
         self._last_level = 1
+        self._ov_key: tuple[int, int, int] | None = None  # (id, length, version) the index was built for
+        self._ov_version = 0
+        self._ov_starts: list[int] = []
+        self._ov_max_len = 0
+
+    # Many short forced levels (glitch trains) would make every sample scan them all; past a
+    # handful they are looked up by bisection on their starts, bounded by the longest one.
+    # The index follows changes made through set_faults, force_level and release_level.
+    _OV_LINEAR = 8
+
+    def _ov_index(self) -> tuple[list[int], int]:
+        """Starts of the overrides (sorted) and a bound on their lengths, kept up to date."""
+        ov = self.overrides
+        key = (id(ov), len(ov), self._ov_version)
+        if key != self._ov_key:
+            self._ov_starts = [o[0] for o in ov]
+            self._ov_max_len = max((o[1] - o[0] for o in ov), default=0)
+            self._ov_key = key
+        return self._ov_starts, self._ov_max_len
+
+    def _ov_changed(self, added: tuple[int, int, int] | None = None, removed_at: int | None = None) -> None:
+        """Keep the index in step with one insertion or removal (rebuilt if it was stale)."""
+        ov = self.overrides
+        stale = self._ov_key != (id(ov), len(ov) - (added is not None) + (removed_at is not None), self._ov_version)
+        self._ov_version += 1
+        if stale:
+            return  # rebuilt on the next lookup
+        if added is not None:
+            bisect.insort(self._ov_starts, added[0])
+            self._ov_max_len = max(self._ov_max_len, added[1] - added[0])  # a bound: never lowered
+        elif removed_at is not None:
+            del self._ov_starts[removed_at]
+        self._ov_key = (id(ov), len(ov), self._ov_version)
 
     def set_faults(
         self,
@@ -244,16 +338,45 @@ class Wire:
         self.drop_rate = float(drop_rate)
         self.bursts = sorted(bursts or [])
         self.overrides = sorted(overrides or [])
+        self._ov_version += 1
+
+    def add_window(self, window: WireFaultWindow) -> WireFaultWindow:
+        """Add a fault window (before its start: characters already committed are not revisited)."""
+        if not isinstance(window, WireFaultWindow):
+            raise UartConfigError(f"wire {self.name}: not a WireFaultWindow: {window!r}")
+        if (window.bit_error_rate or window.drop_rate) and self._rng is None:
+            raise UartConfigError(f"wire {self.name}: random faults need a random stream")
+        self.windows.append(window)
+        return window
 
     def force_level(self, start_ps: int, end_ps: int, level: int) -> None:
         """Force the line to ``level`` on (start_ps, end_ps]: 1 = cable unplugged (an open
         RS-232 input reads mark), 0 = stuck at space (a break). Must be set before start_ps."""
         if end_ps <= start_ps:
             raise UartConfigError(f"wire {self.name}: override ends ({end_ps} ps) before it starts ({start_ps} ps)")
-        self.overrides.append((start_ps, end_ps, level))
-        self.overrides.sort()
+        if level not in (0, 1):
+            raise UartConfigError(f"wire {self.name}: a forced level is 0 or 1, not {level!r}")
+        entry = (start_ps, end_ps, level)
+        bisect.insort(self.overrides, entry)
+        self._ov_changed(added=entry)
         if self.receiver is not None:
             self.receiver.on_line_change()
+
+    def release_level(self, start_ps: int, end_ps: int, level: int) -> None:
+        """Forget a forced level that is over (the receiver's fast path needs no overrides).
+
+        Call it only once the receiver has decoded a character that started after
+        ``end_ps`` (its ``last_start_tick``), so that nothing it has still to sample lies
+        inside, and once any trace has drained it (a trace reads ``overrides`` late).
+        Characters the level covered whole never reached the line (``frames_masked``).
+        """
+        entry = (start_ps, end_ps, level)
+        ov = self.overrides
+        i = bisect.bisect_left(ov, entry)
+        if i >= len(ov) or ov[i] != entry:
+            raise UartConfigError(f"wire {self.name}: no forced level {level} on ({start_ps}, {end_ps}] ps to release")
+        del ov[i]
+        self._ov_changed(removed_at=i)
 
     def _ber_at(self, t_ps: int) -> float:
         ber = self.bit_error_rate
@@ -262,13 +385,53 @@ class Wire:
                 ber = max(ber, b)
         return ber
 
+    def _apply_windows(self, frame: Frame, rng: np.random.Generator) -> bool:
+        """Apply the fault windows holding the frame's start; True if it is dropped."""
+        t = frame.start_ps
+        for w in self.windows:
+            if not w.start_ps <= t < w.end_ps:
+                continue
+            w.chars += 1
+            w.last_char = frame
+            w.last_mask = 0
+            w.last_dropped = False
+            if w.drop_rate and rng.random() < w.drop_rate:
+                w.chars_dropped += 1
+                w.last_dropped = True
+                return True
+            if w.bit_error_rate:
+                flips = rng.random(len(frame.levels)) < w.bit_error_rate
+                if flips.any():
+                    n = int(flips.sum())
+                    frame.levels = tuple(lv ^ int(f) for lv, f in zip(frame.levels, flips))
+                    w.bits_flipped += n
+                    w.chars_hit += 1
+                    w.last_mask = sum(1 << j for j in np.flatnonzero(flips).tolist())
+                    self.bits_flipped += n
+        return False
+
+    def _drop(self, frame: Frame) -> None:
+        self.frames_dropped += 1
+        for monitor in self.monitors:
+            monitor(frame, 0, True)
+        if frame.burst_end and self.frames:
+            # A batching receiver arms on a message's last character; when that one is
+            # lost, the character before it (still queued, of the same write) ends the
+            # message instead, or the receiver would wait for the next message.
+            prev = self.frames[-1]
+            if not prev.burst_end and prev.end_ps <= frame.start_ps:
+                prev.burst_end = True
+                if self.receiver is not None:
+                    self.receiver.on_frame(prev)
+
     def carry(self, frame: Frame) -> None:
         """Put a transmitted frame on the line (called at the moment it is committed)."""
         self.frames_sent += 1
         rng = self._rng
+        sent = frame.levels
         if rng is not None:
             if self.drop_rate and rng.random() < self.drop_rate:
-                self.frames_dropped += 1
+                self._drop(frame)
                 return
             ber = self._ber_at(frame.start_ps) if self.bursts else self.bit_error_rate
             if ber:
@@ -276,7 +439,25 @@ class Wire:
                 if flips.any():
                     frame.levels = tuple(lv ^ int(f) for lv, f in zip(frame.levels, flips))
                     self.bits_flipped += int(flips.sum())
-                    self.frames_corrupted += 1
+            if self.windows and self._apply_windows(frame, rng):
+                self._drop(frame)
+                return
+            if frame.levels is not sent:
+                self.frames_corrupted += 1
+        if self.monitors:
+            mask = 0
+            if frame.levels is not sent:
+                for j, (a, b) in enumerate(zip(sent, frame.levels)):
+                    if a != b:
+                        mask |= 1 << j
+            for monitor in self.monitors:
+                monitor(frame, mask, False)
+        if self.overrides and self._covered(frame.start_ps, frame.end_ps):
+            # the line is forced for the whole character: no receiver sample can see it
+            self.frames_masked += 1
+            for listener in self.listeners:
+                listener(frame)
+            return
         frame.clean_before = not (self._last_end == frame.start_ps and self._last_level == 0)
         self._last_end = frame.end_ps
         self._last_level = frame.levels[-1]
@@ -284,7 +465,27 @@ class Wire:
         for listener in self.listeners:
             listener(frame)
         if self.receiver is not None:
+            if self.overrides:
+                self._wake(self.receiver, frame)
             self.receiver.on_frame(frame)
+
+    @staticmethod
+    def _wake(rx: UartReceiver, frame: Frame) -> None:
+        """Let a hunting receiver see a character that starts before the edge it waits for.
+
+        A hunting receiver schedules its next start-bit check at the first falling edge it
+        knows of. Without forced levels that is a committed character, and a transmitter
+        commits its characters in order, so no later one can start earlier. A forced level
+        is known ahead of time, though: a receiver waiting for one would jump over a
+        character committed meanwhile that starts before it. Such a wait holds no partial
+        character, so it is dropped and the receiver hunts again (``on_frame`` re-arms it).
+        """
+        pending = getattr(rx, "_pending", None)
+        if pending is None or pending[3] is None or frame.start_ps >= pending[0]:
+            return
+        if getattr(pending[3], "__func__", None) is UartReceiver._slow_start:
+            Kernel.cancel(pending)
+            rx._pending = None
 
     def prune_before(self, t_ps: int) -> None:
         """Forget frames that ended at or before t (the receiver has passed them)."""
@@ -298,11 +499,44 @@ class Wire:
                 return True
         return False
 
+    def _covered(self, t0: int, t1: int) -> bool:
+        """Whether one forced level holds the whole of (t0, t1]."""
+        ov = self.overrides
+        if len(ov) <= self._OV_LINEAR:
+            return any(s <= t0 and t1 <= e for s, e, _ in ov)
+        starts, max_len = self._ov_index()
+        j = bisect.bisect_right(starts, t0) - 1
+        low = t1 - max_len
+        while j >= 0 and starts[j] >= low:
+            if t1 <= ov[j][1]:
+                return True
+            j -= 1
+        return False
+
+    def _forced_at(self, t_ps: int) -> int | None:
+        """The forced level at t (the first override in sorted order holding t), or None."""
+        ov = self.overrides
+        if len(ov) <= self._OV_LINEAR:
+            for s, e, lv in ov:
+                if s < t_ps <= e:
+                    return lv
+            return None
+        starts, max_len = self._ov_index()
+        found = None
+        j = bisect.bisect_left(starts, t_ps) - 1  # overrides ov[:j+1] start before t
+        low = t_ps - max_len
+        while j >= 0 and starts[j] >= low:
+            if t_ps <= ov[j][1]:
+                found = ov[j][2]  # keep going: an earlier one in sorted order wins
+            j -= 1
+        return found
+
     def level(self, t_ps: int) -> int:
         """Line level at t (what a sample at t sees)."""
-        for s, e, lv in self.overrides:
-            if s < t_ps <= e:
-                return lv
+        if self.overrides:
+            forced = self._forced_at(t_ps)
+            if forced is not None:
+                return forced
         for fr in self.frames:
             if fr.start_ps < t_ps <= fr.end_ps:
                 return fr.level_at(t_ps)
@@ -321,7 +555,12 @@ class Wire:
                     candidates.append(e)
             if len(candidates) > 64:
                 break
-        for s, e, _ in self.overrides:
+        ov = self.overrides
+        first = 0
+        if len(ov) > self._OV_LINEAR:
+            starts, max_len = self._ov_index()
+            first = bisect.bisect_left(starts, t0 - max_len)  # earlier ones ended before t0
+        for s, e, _ in ov[first:]:
             if s > t0:
                 candidates.append(s)
             if e > t0:
@@ -346,6 +585,8 @@ class UartTransmitter:
         self.name = name
         self._ticks_per_frame = TICKS_PER_BIT * fmt.bits_per_frame
         self._levels = [fmt.levels(b) for b in range(256)]
+        self._burst = False
+        self._burst_last = True
         self._next_free_tick = 0  # first tick at which a new frame may start
         self.bytes_sent = 0
         self.last_end_ps = 0
@@ -370,15 +611,26 @@ class UartTransmitter:
         end = self.baud.tick_time(end_tick)
         self._next_free_tick = end_tick
         frame = Frame(self.baud, n, self._levels[byte], byte, start, end)
+        if self._burst and not self._burst_last:
+            frame.burst_end = False
         self.bytes_sent += 1
         self.last_end_ps = end
         self.wire.carry(frame)
         return start
 
     def write_bytes(self, data: bytes, at_ps: int | None = None) -> int:
-        """Queue several bytes (at ``at_ps`` or now); returns the time (ps) the last stop bit ends."""
-        for b in data:
-            self.write(b, at_ps)
+        """Queue several bytes (at ``at_ps`` or now); returns the time (ps) the last stop bit ends.
+
+        The bytes form one message: all but the last are marked as not ending a burst, so a
+        receiver whose sink takes batches may deliver them together (at their own times)."""
+        self._burst = True
+        try:
+            n = len(data)
+            for i, b in enumerate(data):
+                self._burst_last = i == n - 1
+                self.write(b, at_ps)
+        finally:
+            self._burst = False
         return self.last_end_ps
 
     def write_burst(self, data: bytes, at_ps: int | None = None) -> int:
@@ -433,6 +685,9 @@ class UartReceiver:
         self._last_tick = -1  # receiver samples ticks > _last_tick when hunting (-1: from power-on)
         self._pending = None
         self._prev_clean: Frame | None = None
+        #: a sink that takes [(time_ps, byte, flags), ...] for a message's clean bytes at once
+        #: (None: one delivery event per byte)
+        self.batch_sink: Callable[[list[tuple[int, int, int]]], None] | None = None
         self.enabled = True
         self.bytes_received = 0
         self.framing_errors = 0
@@ -446,7 +701,9 @@ class UartReceiver:
     # ---- arming
 
     def on_frame(self, frame: Frame) -> None:
-        if self._pending is None:
+        # a batching receiver waits for the message's last character (registered in the
+        # same write, at the same simulated instant) so the whole message is one batch
+        if self._pending is None and (frame.burst_end or self.batch_sink is None):
             self._arm()
 
     def on_line_change(self) -> None:
@@ -461,10 +718,20 @@ class UartReceiver:
         prev = self._prev_clean
         nxt: Frame | None = None
         spanning = False
+        later: list[Frame] = []
         for fr in wire.frames:
+            if nxt is not None:
+                if self.batch_sink is None or len(later) >= 255:
+                    break
+                later.append(fr)
+                if fr.burst_end:
+                    break
+                continue
             if fr.start_ps >= hunt_time:
                 nxt = fr
-                break
+                if fr.burst_end or self.batch_sink is None:
+                    break
+                continue
             if fr.end_ps > hunt_time and fr is not prev:
                 spanning = True
         # Fast path: the line is high from the hunt tick to the next frame's start edge.
@@ -478,7 +745,32 @@ class UartReceiver:
             and not wire.overrides
             and nxt.start_ps > hunt_time
         ):
-            if self._try_fast(nxt):
+            first = self._fast_decode(nxt)
+            if first is not None:
+                if not later or not nxt.levels[-1]:
+                    self.fast_path += 1
+                    self._pending = self.kernel.schedule(first[0], self._deliver, *first[1:])
+                    return
+                # Batch: the rest of the message, back to back and each clean, is decoded
+                # now and handed to the sink at the last byte's delivery time, every byte
+                # with its own instant (a sink taking batches keeps the order of events).
+                items = [first]
+                prev_fr, prev_stop = nxt, first[0]
+                for fr in later:
+                    if fr.start_ps != prev_fr.end_ps or not fr.levels[0] == 0 or not all(prev_fr.levels[self._first_stop:]):
+                        break
+                    if fr.start_ps <= prev_stop:
+                        break
+                    item = self._fast_decode(fr)
+                    if item is None:
+                        break
+                    items.append(item)
+                    prev_fr, prev_stop = fr, item[0]
+                self.fast_path += len(items)
+                if len(items) == 1:
+                    self._pending = self.kernel.schedule(first[0], self._deliver, *first[1:])
+                else:
+                    self._pending = self.kernel.schedule(items[-1][0], self._deliver_batch, items)
                 return
         edge = wire.next_falling_edge_after(hunt_time)
         if edge is None:
@@ -487,7 +779,8 @@ class UartReceiver:
         d = baud.tick_after(edge)
         self._pending = self.kernel.schedule(baud.tick_time(d + SAMPLE_TICKS[-1]), self._slow_start, d)
 
-    def _try_fast(self, fr: Frame) -> bool:
+    def _fast_decode(self, fr: Frame) -> tuple | None:
+        """(delivery time, stop tick, value, flags, start tick, clean frame) if provably clean."""
         baud = self.baud
         tx = fr.baud
         e0 = fr.start_ps
@@ -497,7 +790,7 @@ class UartReceiver:
         stop_time = baud.tick_time(stop_tick)
         # both sides inside one frequency segment over the whole frame
         if (e0 // baud.segment_ps != stop_time // baud.segment_ps) or (e0 // tx.segment_ps != stop_time // tx.segment_ps):
-            return False
+            return None
         # Inside one segment every tick instant is affine in the tick number (slope p, the
         # segment's tick period) up to one cycle of its clock plus one picosecond of
         # rounding. Anchored on the exact stop sample (receiver) and start edge
@@ -511,17 +804,23 @@ class UartReceiver:
         bit_tx = TICKS_PER_BIT * p_tx
         # sample 7 after the leading edge of bit 0 and of the stop bit
         if td + 7 * p_rx - e0 <= w or td + (TICKS_PER_BIT * fs + 7) * p_rx - (e0 + fs * bit_tx) <= w:
-            return False
+            return None
         # sample 9 before the trailing edge of bit 0 and of the last bit before the stop bit
         if (e0 + bit_tx) - (td + 9 * p_rx) <= w or (e0 + fs * bit_tx) - (td + (TICKS_PER_BIT * (fs - 1) + 9) * p_rx) <= w:
-            return False
+            return None
         # the stop bit's middle sample before its trailing edge
         if (e0 + (fs + 1) * bit_tx) - stop_time <= w:
-            return False
+            return None
         value, flags = self._decode(fr.levels)
-        self.fast_path += 1
         clean = fr if all(fr.levels[fs:]) else None
-        self._pending = self.kernel.schedule(stop_time, self._deliver, stop_tick, value, flags, d, clean)
+        return (stop_time, stop_tick, value, flags, d, clean)
+
+    def _try_fast(self, fr: Frame) -> bool:
+        item = self._fast_decode(fr)
+        if item is None:
+            return False
+        self.fast_path += 1
+        self._pending = self.kernel.schedule(item[0], self._deliver, *item[1:])
         return True
 
     def _decode(self, levels: tuple[int, ...] | list[int]) -> tuple[int, int]:
@@ -560,6 +859,31 @@ class UartReceiver:
             if flags & BI:
                 self.breaks += 1
             self.sink(self.kernel.now, value, flags)
+        self._arm()
+
+    def _deliver_batch(self, items: list[tuple]) -> None:
+        """A run of clean bytes of one message, each at its own instant, handed over at once."""
+        self._pending = None
+        last = items[-1]
+        self._last_tick = last[1]
+        self._prev_clean = last[5]
+        self.last_start_tick = last[4]
+        self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
+        if self.enabled:
+            n = len(items)
+            self.bytes_received += n
+            out = []
+            for t, _stop, value, flags, _d, _clean in items:
+                if flags:
+                    if flags & FE:
+                        self.framing_errors += 1
+                    if flags & PE:
+                        self.parity_errors += 1
+                    if flags & BI:
+                        self.breaks += 1
+                out.append((t, value, flags))
+            assert self.batch_sink is not None
+            self.batch_sink(out)
         self._arm()
 
     def _majority(self, tick: int) -> int:

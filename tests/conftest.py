@@ -24,3 +24,26 @@ settings.register_profile("dev", deadline=None, max_examples=100)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
 
 DATA = ROOT / "tests" / "data"
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _every_summary_validates(monkeypatch):
+    """Every summary.json the test suite writes in-process is checked against the schema."""
+    try:
+        import emulator.run as run_mod
+        from emulator.summary_schema import validate_summary
+    except ImportError:  # pragma: no cover - the schema module is part of the package
+        yield
+        return
+    original = run_mod.build_summary
+
+    def checked(*args, **kwargs):
+        summary = original(*args, **kwargs)
+        validate_summary(summary)
+        return summary
+
+    monkeypatch.setattr(run_mod, "build_summary", checked)
+    yield

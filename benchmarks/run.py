@@ -42,7 +42,7 @@ def bench_kernel(n: int = 1_000_000) -> dict[str, float]:
     return {"kernel_events": k.events_processed, "kernel_events_per_s": k.events_processed / wall}
 
 
-def bench_uart(n: int = 200_000) -> dict[str, float]:
+def bench_uart(n: int = 200_000, batch: bool = False) -> dict[str, float]:
     import numpy as np
 
     from emulator.hw.uart import FrameFormat, UartReceiver, UartTransmitter, Wire, i8051_mode1_baud, lpc_baud
@@ -60,6 +60,11 @@ def bench_uart(n: int = 200_000) -> dict[str, float]:
         got[0] += 1
 
     rx = UartReceiver(k, lpc_baud(rx_clk, 47, 5, 13), FrameFormat(), wire, sink)
+    if batch:
+        def batch_sink(items: list) -> None:
+            got[0] += len(items)
+
+        rx.batch_sink = batch_sink
     frame = bytes(range(24))
     period = 100_000_000_000 // 10  # 24-byte frames 100 times a second
 
@@ -72,7 +77,13 @@ def bench_uart(n: int = 200_000) -> dict[str, float]:
     t0 = time.perf_counter()
     k.run()
     wall = time.perf_counter() - t0
-    return {"uart_bytes": got[0], "uart_bytes_per_s": got[0] / wall, "uart_fast_path_fraction": rx.fast_path / max(1, got[0])}
+    tag = "uart_batched" if batch else "uart"
+    return {f"{tag}_bytes": got[0], f"{tag}_bytes_per_s": got[0] / wall, f"{tag}_fast_path_fraction": rx.fast_path / max(1, got[0])}
+
+
+def bench_uart_batched() -> dict[str, float]:
+    """The same traffic with a sink that takes a message's bytes at once (the nav UARTs)."""
+    return bench_uart(batch=True)
 
 
 def _full_run(overrides: list[str]) -> tuple[float, float]:
@@ -122,7 +133,7 @@ def bench_ekf(steps: int = 2000) -> dict[str, float]:
     return out
 
 
-BENCHES = {"kernel": bench_kernel, "uart": bench_uart, "ekf": bench_ekf, "full": bench_full}
+BENCHES = {"kernel": bench_kernel, "uart": bench_uart, "uart_batched": bench_uart_batched, "ekf": bench_ekf, "full": bench_full}
 
 
 def main() -> int:

@@ -102,6 +102,10 @@ class BaudGenerator:
         self.name = name
         crystal = clock.crystal if isinstance(clock, DerivedClock) else clock
         self.crystal: QuartzClock = crystal
+        # a clock cycle in crystal phase units: unit x div / mul (mul/div: the clock's ratio)
+        ratio = clock.ratio if isinstance(clock, DerivedClock) else Fraction(1)
+        self._phase_num = crystal.unit * ratio.denominator
+        self._phase_den = ratio.numerator
         self.segment_ps = crystal.segment_ps
         # a bound on one tick's length and on the rounding of an instant (ps), for the fast path
         period_ps = 10**12 / float(clock.nominal_hz)
@@ -125,12 +129,15 @@ class BaudGenerator:
         return self.clock.nominal_hz / (TICKS_PER_BIT * self.cycles_per_tick)
 
     def tick_time(self, n: int) -> int:
-        """Global time (ps) of tick n."""
-        return self.clock.time_of_cycle(-((-n * self._num) // self._den))
+        """Global time (ps) of tick n (edge ceil(n * cycles_per_tick) of the clock)."""
+        c = -((-n * self._num) // self._den)
+        # straight to the crystal's phase (one call instead of three: this is the hot path)
+        return self.crystal.time_of_phase(-((-c * self._phase_num) // self._phase_den))
 
     def tick_after(self, t_ps: int) -> int:
         """Index of the first tick strictly after t_ps."""
-        return self.clock.cycles_at(t_ps) * self._den // self._num + 1
+        cycles = (self.crystal.phase_at(t_ps) * self._phase_den) // self._phase_num
+        return cycles * self._den // self._num + 1
 
     def tick_at_or_after(self, t_ps: int) -> int:
         return self.tick_after(t_ps - 1) if t_ps > 0 else 0
@@ -682,6 +689,7 @@ class UartReceiver:
         wire.receiver = self
         self._nbits = fmt.bits_per_frame
         self._first_stop = fmt.bits_per_frame - fmt.stop_bits
+        self._decoded: dict[tuple[int, ...], tuple[int, int]] = {}
         self._last_tick = -1  # receiver samples ticks > _last_tick when hunting (-1: from power-on)
         self._pending = None
         self._prev_clean: Frame | None = None
@@ -745,30 +753,14 @@ class UartReceiver:
             and not wire.overrides
             and nxt.start_ps > hunt_time
         ):
-            first = self._fast_decode(nxt)
-            if first is not None:
-                if not later or not nxt.levels[-1]:
-                    self.fast_path += 1
-                    self._pending = self.kernel.schedule(first[0], self._deliver, *first[1:])
-                    return
-                # Batch: the rest of the message, back to back and each clean, is decoded
-                # now and handed to the sink at the last byte's delivery time, every byte
-                # with its own instant (a sink taking batches keeps the order of events).
-                items = [first]
-                prev_fr, prev_stop = nxt, first[0]
-                for fr in later:
-                    if fr.start_ps != prev_fr.end_ps or not fr.levels[0] == 0 or not all(prev_fr.levels[self._first_stop:]):
-                        break
-                    if fr.start_ps <= prev_stop:
-                        break
-                    item = self._fast_decode(fr)
-                    if item is None:
-                        break
-                    items.append(item)
-                    prev_fr, prev_stop = fr, item[0]
+            items = self._fast_decode_run([nxt, *later] if later and nxt.levels[-1] else [nxt])
+            if items:
+                # A message's clean bytes (back to back) are decoded now and handed to a
+                # batching sink at the last byte's delivery time, each with its own instant
+                # (the sink keeps the order of events); otherwise one event per byte.
                 self.fast_path += len(items)
                 if len(items) == 1:
-                    self._pending = self.kernel.schedule(first[0], self._deliver, *first[1:])
+                    self._pending = self.kernel.schedule(items[0][0], self._deliver, *items[0][1:])
                 else:
                     self._pending = self.kernel.schedule(items[-1][0], self._deliver_batch, items)
                 return
@@ -778,6 +770,69 @@ class UartReceiver:
         self._prev_clean = None
         d = baud.tick_after(edge)
         self._pending = self.kernel.schedule(baud.tick_time(d + SAMPLE_TICKS[-1]), self._slow_start, d)
+
+    def _fast_decode_run(self, frames: list[Frame]) -> list[tuple]:
+        """:meth:`_fast_decode` for a run of back-to-back frames, inlined (the hot path).
+
+        Returns the items of the longest clean prefix: the same arithmetic as
+        ``tick_after`` / ``tick_time`` on the crystal's current segment (all frames must lie
+        in it), and the same margins."""
+        baud = self.baud
+        tx = frames[0].baud
+        e_first = frames[0].start_ps
+        xt = baud.crystal
+        seg = xt.segment_ps
+        k = e_first // seg
+        xt.phase_at(e_first + seg)  # make sure segments k and k + 1 exist
+        P = xt._phase[k]
+        R = xt._rate[k]
+        T = k * seg
+        P_next = xt._phase[k + 1]
+        seg_end = T + seg
+        tx_seg = tx.segment_ps
+        tx_seg_end = (e_first // tx_seg + 1) * tx_seg
+        end_limit = seg_end if seg_end < tx_seg_end else tx_seg_end
+        pn, pd, num, den = baud._phase_num, baud._phase_den, baud._num, baud._den
+        fs = self._first_stop
+        offset = TICKS_PER_BIT * fs + STOP_SAMPLE
+        p_rx = baud.tick_period_ps(e_first)
+        p_tx = tx.tick_period_ps(e_first)
+        w = baud.max_cycle_ps + tx.max_cycle_ps + 4
+        bit_tx = TICKS_PER_BIT * p_tx
+        back = offset * p_rx
+        a7 = 7 * p_rx
+        a7s = (TICKS_PER_BIT * fs + 7) * p_rx
+        a9 = 9 * p_rx
+        a9s = (TICKS_PER_BIT * (fs - 1) + 9) * p_rx
+        decode = self._decode
+        items: list[tuple] = []
+        prev: Frame | None = None
+        prev_stop = -1
+        for fr in frames:
+            e0 = fr.start_ps
+            if prev is not None:
+                if e0 != prev.end_ps or fr.levels[0] != 0 or not all(prev.levels[fs:]) or e0 <= prev_stop:
+                    break
+            d = ((P + R * (e0 - T)) * pd // pn) * den // num + 1
+            stop_tick = d + offset
+            target = -((-(-((-stop_tick * num) // den)) * pn) // pd)
+            if target >= P_next:
+                break
+            stop_time = T + (-((-(target - P)) // R))
+            if stop_time >= end_limit:
+                break
+            td = stop_time - back
+            e_fs = e0 + fs * bit_tx
+            if td + a7 - e0 <= w or td + a7s - e_fs <= w:
+                break
+            if (e0 + bit_tx) - (td + a9) <= w or e_fs - (td + a9s) <= w:
+                break
+            if (e_fs + bit_tx) - stop_time <= w:
+                break
+            value, flags = decode(fr.levels)
+            items.append((stop_time, stop_tick, value, flags, d, fr if all(fr.levels[fs:]) else None))
+            prev, prev_stop = fr, stop_time
+        return items
 
     def _fast_decode(self, fr: Frame) -> tuple | None:
         """(delivery time, stop tick, value, flags, start tick, clean frame) if provably clean."""
@@ -824,6 +879,15 @@ class UartReceiver:
         return True
 
     def _decode(self, levels: tuple[int, ...] | list[int]) -> tuple[int, int]:
+        cached = self._decoded.get(levels) if type(levels) is tuple else None
+        if cached is not None:
+            return cached
+        result = self._decode_bits(levels)
+        if type(levels) is tuple and len(self._decoded) < 4096:
+            self._decoded[levels] = result
+        return result
+
+    def _decode_bits(self, levels: tuple[int, ...] | list[int]) -> tuple[int, int]:
         fmt = self.fmt
         nd = fmt.data_bits
         value = 0

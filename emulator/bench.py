@@ -511,6 +511,8 @@ class Bench:
 
         # metrics
         self.notes: list[str] = []
+        self.second_listeners: list[Callable[[int], None]] = []
+        self._latency_csv = None
         self.sync = SyncMetric()
         self.frames_completed = 0
         self._frames_total = 0
@@ -615,6 +617,8 @@ class Bench:
                 latency = t_start_ps - self._pps_times[-1]
                 if 0 < latency < PS_PER_S // 2:
                     self.latency_us.add(latency / PS_PER_US)
+                    if self._latency_csv is not None:
+                        self._latency_csv.write([t_start_ps / PS_PER_S, latency / PS_PER_US])
             original(t_start_ps)
 
         inertial._begin_cycle = begin_cycle  # type: ignore[method-assign]
@@ -641,6 +645,11 @@ class Bench:
     def run(self, until_ps: int | None = None) -> None:
         self.kernel.run(until=self.duration_ps if until_ps is None else until_ps)
 
+    def end_of_second(self, t_ps: int) -> None:
+        """Called by the run loop at each simulated second (per-second time series)."""
+        for listener in self.second_listeners:
+            listener(t_ps)
+
     def finish(self, elapsed_ps: int) -> None:
         """Close the books at ``elapsed_ps``: frames still on the wire were not sent yet."""
         unfinished = sum(1 for e in self._recent_frame_ends if e > elapsed_ps)
@@ -662,6 +671,33 @@ class Bench:
                             t.centroids_ps[0] / PS_PER_S, a.assigned_ps[0] / PS_PER_S, *errs])
 
         self.sync.listeners.append(on_join)
+        latency_csv = series.open("latency", ["t_s", "latency_us"])
+        self._latency_csv = latency_csv
+        per_second = series.open(
+            "link_cpu",
+            ["t_s", "frames_received", "sets_lost", "frames_crc_failed", "framing_errors", "nmea_rejected",
+             "nav_cpu_load_percent", "nav_max_irq_latency_us", "inertial_cpu_load_percent"],
+        )
+        last = {"t": 0, "nav_busy": 0, "inertial_busy": 0}
+
+        def each_second(t_ps: int) -> None:
+            c = self.nav.counters
+            dt = t_ps - last["t"]
+            if dt <= 0:
+                return
+            nav_cycles = self.cclk.cycles_at(t_ps) - self.cclk.cycles_at(last["t"])
+            mc_cycles = self.machine.cycles_at(t_ps) - self.machine.cycles_at(last["t"])
+            nav_busy = self.nav_cpu.busy_cycles - last["nav_busy"]
+            in_busy = self.inertial.cpu.busy_cycles - last["inertial_busy"]
+            per_second.write([
+                t_ps / PS_PER_S, c.sets_received, c.sets_lost, c.frames_crc_failed,
+                self.nav_link_uart.framing_errors + self.inertial_serial.framing_errors, c.nmea_rejected,
+                100.0 * nav_busy / nav_cycles if nav_cycles else 0.0, self.nav_cpu.max_latency_ps / PS_PER_US,
+                100.0 * in_busy / mc_cycles if mc_cycles else 0.0,
+            ])
+            last.update(t=t_ps, nav_busy=self.nav_cpu.busy_cycles, inertial_busy=self.inertial.cpu.busy_cycles)
+
+        self.second_listeners.append(each_second)
         gps_csv = series.open(
             "gps",
             ["epoch", "t_s", "valid", "north_m", "east_m", "speed_mps", "course_deg",

@@ -193,6 +193,7 @@ def execute(
         while t < bench.duration_ps:
             t = min(t + step, bench.duration_ps)
             bench.run(t)
+            bench.end_of_second(bench.kernel.now)
             if series is not None:
                 series.flush()
             if caught:

@@ -1,0 +1,36 @@
+"""Errors of ``emulator.host`` (pty endpoints, wall-clock pacing, ``insfil serve``).
+
+::
+
+    EmulatorError(Exception)
+    └── HostEdgeError(EmulatorError)                       anything at the pty / wall-clock edge
+        ├── PtyError(HostEdgeError, OSError)               a pty could not be made or used
+        │   └── PtyPathError(PtyError)                     the symlink path cannot be used
+        │                                                  (a non-symlink is there, no such folder)
+        └── ServeConfigError(HostEdgeError, ValueError)    a bad endpoint name, speed, pty mode, step
+
+Messages name the offending value (``{value!r}``), the endpoint or option it came with,
+and what is allowed; ``insfil serve`` prints them as one line and exits with 2.
+"""
+
+from __future__ import annotations
+
+from emulator.errors import EmulatorError
+
+__all__ = ["HostEdgeError", "PtyError", "PtyPathError", "ServeConfigError"]
+
+
+class HostEdgeError(EmulatorError):
+    """Base of everything raised by ``emulator.host``."""
+
+
+class PtyError(HostEdgeError, OSError):
+    """A pseudo-terminal could not be created, configured or used."""
+
+
+class PtyPathError(PtyError):
+    """The path asked for a pty's symlink cannot be used (occupied, or no such folder)."""
+
+
+class ServeConfigError(HostEdgeError, ValueError):
+    """A serve or pacing setting outside what is allowed."""

@@ -1,0 +1,321 @@
+"""A bench served on ptys, paced to the wall clock: what ``insfil serve`` and the pytest fixture run.
+
+This module sits on top, beside :mod:`emulator.run`: it builds a
+:class:`~emulator.bench.Bench`, wires the chosen endpoints (CONTRACT.md, "Serial
+endpoints") to :class:`~emulator.host.pty.PtyEndpoint` ptys, runs the kernel with a
+:class:`~emulator.host.pacing.PacedRunner`, and writes the run's outputs as ``insfil run``
+does (``summary.json`` with status ``complete`` or ``interrupted``, ``run_info.json`` with
+the wall-clock facts, ``scenario.resolved.toml``, ``timeseries/``).
+
+Endpoints
+---------
+========  =============================================  ===================================  ============
+endpoint  the pty client is                              wiring                               baud
+========  =============================================  ===================================  ============
+host      the host PC on the nav board's host UART       host_wire out, host_pc_tx in         host.baud
+gps-out   a listener on a copy of the receiver's NMEA    gps_wire out (a copy)                gps.baud
+gps-in    the GPS receiver (its NMEA replaces ours)      a new transmitter into gps_wire      gps.baud
+inertial  the inertial board                             down_wire out, new tx into up_wire   link.baud
+========  =============================================  ===================================  ============
+
+``gps-in`` keeps the emulated receiver's PPS (a pty has no PPS line) and stops only its
+NMEA (:func:`replace_gps_nmea`); ``inertial`` stops the emulated inertial firmware and its
+receiver (:func:`detach_inertial`). With both ``gps-in`` and ``gps-out``, ``gps-out``
+carries the client's NMEA as the navigation board's UART0 sees it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import platform
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+from typing import Any
+
+from emulator import __version__
+from emulator.bench import Bench
+from emulator.host.errors import ServeConfigError
+from emulator.host.pacing import PacedRunner, PacingReport
+from emulator.host.pty import DEFAULT_PTY_MODE, PtyEndpoint, Warn, stderr_warning
+from emulator.hw.uart import BaudGenerator, FrameFormat, UartTransmitter, Wire
+from emulator.outputs.timeseries import TimeSeries
+from emulator.run import OUTPUT_MARKER, build_summary, write_json
+from emulator.scenario import write_resolved
+from emulator.schema import Scenario
+from emulator.sim.clock import QuartzClock
+from emulator.sim.kernel import Kernel
+from emulator.sim.time import PS_PER_S
+
+__all__ = [
+    "ENDPOINTS", "EndpointInfo", "ServeResult", "Server", "detach_inertial", "endpoint_info",
+    "ideal_transmitter", "replace_gps_nmea",
+]
+
+ENDPOINTS: dict[str, str] = {
+    "host": "the host PC on the navigation board's host UART",
+    "gps-out": "a listener on a copy of the emulated GPS receiver's output",
+    "gps-in": "the GPS receiver: its bytes replace the emulated receiver's NMEA (PPS stays emulated)",
+    "inertial": "the inertial board: it receives start characters, its frames go to the navigation board",
+}
+
+# An ideal UART clock (a TCXO) for the transmitters standing in for pty clients:
+# 7.3728 MHz divides to every standard baud up to 460800.
+_CLIENT_UART_HZ = 7_372_800
+
+
+@dataclass(frozen=True)
+class EndpointInfo:
+    """What an endpoint is in this scenario: its baud and its data format."""
+
+    name: str
+    baud: int
+    role: str
+    data: str
+
+
+def endpoint_info(scenario: Scenario, name: str) -> EndpointInfo:
+    """The endpoint ``name`` for ``scenario`` (ServeConfigError for a name not in ENDPOINTS)."""
+    if name not in ENDPOINTS:
+        raise ServeConfigError(f"--pty {name}: unknown endpoint {name!r} (allowed: {', '.join(ENDPOINTS)})")
+    s = scenario
+    if name == "host":
+        data = {"binary": "binary protocol.host frames", "nmea": "NMEA GGA/RMC solution",
+                "both": "protocol.host frames and NMEA"}[s.host.format]
+        return EndpointInfo(name, int(s.host.baud), ENDPOINTS[name], data + "; command lines in")
+    if name in ("gps-out", "gps-in"):
+        return EndpointInfo(name, int(s.gps.baud), ENDPOINTS[name], "NMEA 0183")
+    return EndpointInfo(name, int(s.link.baud), ENDPOINTS[name], "start character 0x53 out, protocol.inertial frames in")
+
+
+def ideal_transmitter(kernel: Kernel, baud: int, fmt: FrameFormat, wire: Wire, name: str) -> UartTransmitter:
+    """A transmitter on an ideal clock at exactly ``baud``: a pty client's end of a wire."""
+    clock = QuartzClock(f"{name}.clock", _CLIENT_UART_HZ)
+    cycles_per_tick = Fraction(_CLIENT_UART_HZ, 16 * baud)
+    if cycles_per_tick < 1:
+        raise ServeConfigError(f"{name}: {baud} baud is above what a client transmitter models "
+                               f"(at most {_CLIENT_UART_HZ // 16} baud)")
+    return UartTransmitter(kernel, BaudGenerator(clock, cycles_per_tick, name), fmt, wire, name)
+
+
+def detach_inertial(bench: Bench) -> UartTransmitter:
+    """Take the emulated inertial board off the link; returns the client's transmitter.
+
+    Call after ``bench.start()`` (which powers the board on) and before the kernel runs.
+    The firmware stops (``running = False``: its handlers return at once), its receiver
+    stops delivering the start characters, and a new transmitter at the link's nominal
+    baud and frame format puts the client's bytes on the up wire, to the navigation
+    board's UART1 receiver.
+    """
+    bench.inertial.running = False
+    bench.inertial_rx.enabled = False
+    fmt = bench.inertial_tx.fmt
+    baud = int(bench.scenario.link.baud)
+    bench.notes.append("serve: the inertial board was played by a pty client (no sync truth)")
+    return ideal_transmitter(bench.kernel, baud, fmt, bench.up_wire, "pty.inertial.tx")
+
+
+def replace_gps_nmea(bench: Bench) -> UartTransmitter:
+    """Silence the emulated receiver's NMEA (its PPS goes on); returns the client's transmitter."""
+    bench.gps.cfg = dataclasses.replace(bench.gps.cfg, emit_nmea=False)
+    bench.notes.append("serve: the GPS receiver's NMEA came from a pty client (PPS emulated)")
+    return ideal_transmitter(bench.kernel, int(bench.scenario.gps.baud), FrameFormat(), bench.gps_wire, "pty.gps-in.tx")
+
+
+def _discarder(ep: PtyEndpoint) -> Callable[[], object]:
+    """Housekeeping that reads and drops what a client writes to an output-only endpoint."""
+
+    def drain() -> None:
+        ep.read(4096)
+
+    return drain
+
+
+@dataclass
+class ServeResult:
+    """What a served run leaves: its summary, the pacing facts, where the files are."""
+
+    status: str
+    summary: dict[str, Any]
+    report: PacingReport
+    out_dir: Path | None
+    elapsed_ps: int
+
+
+class Server:
+    """A bench with ptys at the given paths, paced at ``speed`` (see the module docstring).
+
+    ``ptys`` maps endpoint names to symlink paths. ``out_dir`` None writes no files.
+    ``setup(bench)`` runs after the bench is built and before it starts (attach
+    listeners there). Nothing touches the file system before :meth:`open`, which creates
+    the ptys and symlinks and wires them to the bench.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        ptys: Mapping[str, str | Path],
+        *,
+        speed: float = 1.0,
+        pty_mode: int = DEFAULT_PTY_MODE,
+        out_dir: Path | None = None,
+        step_s: float = 0.005,
+        warn: Warn | None = None,
+        setup: Callable[[Bench], object] | None = None,
+        plots: bool = False,
+    ) -> None:
+        if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not math.isfinite(speed) or speed <= 0:
+            raise ServeConfigError(f"--speed {speed!r}: must be a finite number > 0 (1 is real time)")
+        if not ptys:
+            raise ServeConfigError("serve: no endpoint asked for (give at least one --pty ENDPOINT=PATH)")
+        self.infos = {name: endpoint_info(scenario, name) for name in ptys}
+        if "host" in ptys and not scenario.host.enabled:
+            raise ServeConfigError("--pty host: the scenario has no host port (host.enabled = false)")
+        self.scenario = scenario
+        self.warn: Warn = warn if warn is not None else stderr_warning
+        self.out_dir = out_dir
+        self.plots = plots
+        self.endpoints = {name: PtyEndpoint(name, path, self.infos[name].baud, mode=pty_mode, warn=self.warn)
+                          for name, path in ptys.items()}
+        self.bench = bench = Bench(scenario)
+        self.runner = PacedRunner(bench.kernel, speed=speed, step_s=step_s, warn=self.warn)
+        self.speed = self.runner.speed
+        self._series: TimeSeries | None = None
+        self._next_flush_ps = PS_PER_S
+        self._started_at = ""
+        self._opened = False
+        if setup is not None:
+            setup(bench)
+        bench.start()
+
+    # ------------------------------------------------------------------ wiring
+
+    def _wire(self) -> None:
+        bench = self.bench
+        runner = self.runner
+        for name, ep in self.endpoints.items():
+            if name == "host":
+                runner.add_output(name, bench.host_wire, ep.write)
+                runner.add_input(name, ep.read, bench.host_pc_tx, ep.fileno())
+            elif name == "gps-out":
+                runner.add_output(name, bench.gps_wire, ep.write)
+                runner.add_housekeeping(_discarder(ep))  # a listener's writes go nowhere
+            elif name == "gps-in":
+                runner.add_input(name, ep.read, replace_gps_nmea(bench), ep.fileno())
+            elif name == "inertial":
+                tx = detach_inertial(bench)
+                runner.add_output(name, bench.down_wire, ep.write, bench.inertial_tx.fmt.data_bits)
+                runner.add_input(name, ep.read, tx, ep.fileno())
+            runner.add_housekeeping(ep.poll)
+        runner.add_housekeeping(self._flush_series)
+
+    def _flush_series(self) -> None:
+        if self._series is not None and self.bench.kernel.now >= self._next_flush_ps:
+            self._series.flush()
+            self._next_flush_ps = self.bench.kernel.now + PS_PER_S
+
+    # ------------------------------------------------------------------ life cycle
+
+    @property
+    def paths(self) -> dict[str, Path]:
+        """Endpoint name -> the symlink path clients open."""
+        return {name: ep.link for name, ep in self.endpoints.items()}
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time reached so far (s); safe to read from another thread."""
+        return self.bench.kernel.now / PS_PER_S
+
+    def open(self) -> None:
+        """Create the ptys and their symlinks, wire them, and write the output folder's first files.
+
+        On any failure everything made so far is removed again (no symlink is left behind).
+        """
+        try:
+            for ep in self.endpoints.values():
+                ep.open()
+            for ep in self.endpoints.values():
+                fd = ep.watch_fileno()
+                if fd is not None:
+                    self.runner.add_wakeup(fd)  # a client opens or closes
+            self._wire()
+            self._started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+            if self.out_dir is not None:
+                out = self.out_dir
+                out.mkdir(parents=True, exist_ok=True)
+                (out / OUTPUT_MARKER).write_text("insfil output directory\n", encoding="ascii")
+                write_resolved(self.scenario, out / "scenario.resolved.toml")
+                if self.scenario.run.timeseries:
+                    self._series = TimeSeries(out / "timeseries", self.scenario.run.timeseries_decimation)
+                    self.bench.attach_timeseries(self._series)
+        except BaseException:
+            self.close()
+            raise
+        self._opened = True
+
+    def describe(self) -> list[str]:
+        """One line per endpoint: name, path, pty device, what the client is, baud and data."""
+        width = max(len(n) for n in self.endpoints)
+        lines = []
+        for name, ep in self.endpoints.items():
+            info = self.infos[name]
+            lines.append(f"{name:{width}s}  {ep.link} -> {ep.slave_path or '(not open)'}  "
+                         f"{info.role}; {info.baud} baud, {info.data}")
+        return lines
+
+    def run(self, stop: Callable[[], bool] | None = None) -> ServeResult:
+        """Serve until the scenario's duration or ``stop()``; then write the outputs."""
+        if not self._opened:
+            self.open()
+        bench = self.bench
+        report = self.runner.run(bench.duration_ps, stop)
+        status = "interrupted" if report.stopped else "complete"
+        elapsed = report.end_ps if report.stopped else bench.duration_ps
+        bench.finish(elapsed)
+        if self._series is not None:
+            self._series.close()
+            self._series = None
+        summary = build_summary(bench, status, elapsed)
+        if self.out_dir is not None:
+            self._write_outputs(summary, report, elapsed)
+        return ServeResult(status, summary, report, self.out_dir, elapsed)
+
+    def _write_outputs(self, summary: dict[str, Any], report: PacingReport, elapsed_ps: int) -> None:
+        out = self.out_dir
+        if out is None:
+            return
+        write_json(out / "summary.json", summary)
+        wall = report.wall_s
+        write_json(out / "run_info.json", {
+            "wall_s": round(wall, 3),
+            "realtime_factor": round((elapsed_ps / PS_PER_S) / wall, 2) if wall > 0 else None,
+            "insfil_version": __version__,
+            "python": sys.version.split()[0],
+            "platform": platform.platform(),
+            "started_at": self._started_at,
+            "serve": {
+                **report.as_dict(),
+                "endpoints": {name: {"path": str(ep.link), "pty": ep.slave_path, "baud": ep.baud,
+                                     "bytes_written": ep.bytes_written, "bytes_dropped": ep.bytes_dropped,
+                                     "bytes_read": ep.bytes_read, "client_opens": ep.client_opens}
+                              for name, ep in self.endpoints.items()},
+            },
+        })
+        if self.plots and summary["status"] == "complete":
+            try:
+                from emulator.outputs import plots as plot_mod
+            except ImportError:
+                return
+            plot_mod.write_plots(out)
+
+    def close(self) -> None:
+        """Remove the symlinks and close the ptys (idempotent)."""
+        for ep in self.endpoints.values():
+            ep.close()
+        if self._series is not None:
+            self._series.close()
+            self._series = None

@@ -1,0 +1,194 @@
+"""``insfil serve``: a scenario paced to the wall clock, its serial endpoints as ptys.
+
+::
+
+    insfil serve [SCENARIO] --pty ENDPOINT=PATH... [--speed X] [--duration S]
+                 [--set KEY=VALUE]... [--seed N] [--out DIR] [--pty-mode OCTAL]
+                 [--force] [--no-plots] [--quiet]
+
+Also runnable as ``python -m emulator.serve ...`` with the same arguments (no ``serve``
+word), e.g. before the ``insfil`` command knows the sub-command.
+
+* ENDPOINT is one of ``host``, ``gps-out``, ``gps-in``, ``inertial`` (CONTRACT.md, "Serial
+  endpoints"); PATH is where the symlink to the pty goes. Each endpoint at most once.
+* ``--speed`` simulated seconds per wall second (default 1, real time); ``--duration``
+  simulated seconds (default: the scenario's); ``--pty-mode`` the ptys' permission bits
+  in octal (default 600).
+* The symlinks exist as soon as the bench is built (well under a second), before the
+  endpoint lines are printed, one per endpoint: name, path, pty device, what the client is,
+  baud, data format.
+* It runs until the duration, SIGINT or SIGTERM; then it removes its symlinks and writes
+  its outputs as ``insfil run`` does (``--out``, default ``runs/<scenario>-<timestamp>/``):
+  ``summary.json`` says ``"interrupted"`` after a signal and the exit code is 130 (SIGINT)
+  or 143 (SIGTERM).
+
+Hook for the ``insfil`` command (``emulator/cli.py``)::
+
+    # in build_parser(), after the other sub-commands:
+    from emulator.serve import add_serve_parser
+    add_serve_parser(sub)
+    # and
+    COMMANDS["serve"] = cmd_serve      (from emulator.serve import cmd_serve)
+
+This module imports only the standard library at import time (the bench is imported
+when a command runs), so the hook does not slow ``insfil --version``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_serve_arguments", "add_serve_parser", "cmd_serve", "main", "parse_pty_mode", "parse_pty_option"]
+
+ENDPOINT_NAMES = ("host", "gps-out", "gps-in", "inertial")
+
+
+def add_serve_arguments(p: argparse.ArgumentParser) -> None:
+    """The serve options on an existing parser (shared by ``insfil serve`` and ``python -m emulator.serve``)."""
+    from emulator import cli
+
+    cli._add_scenario_options(p)
+    p.add_argument("--pty", dest="ptys", action="append", default=[], metavar="ENDPOINT=PATH",
+                   help=f"serve ENDPOINT ({', '.join(ENDPOINT_NAMES)}) as a pty with a symlink at PATH (repeatable)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X",
+                   help="simulated seconds per wall-clock second (default: 1, real time)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="simulated seconds to serve (default: the scenario's run.duration_s)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: runs/<scenario>-<timestamp>/)")
+    p.add_argument("--pty-mode", default="600", metavar="OCTAL", help="permission bits of the ptys (default: 600)")
+    p.add_argument("--force", action="store_true", help="write into an existing non-empty directory that is not an insfil output")
+    p.add_argument("--no-plots", action="store_true", help="do not write plots")
+    p.add_argument("--quiet", action="store_true", help="print the endpoint lines only")
+
+
+def add_serve_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add the ``serve`` sub-command to ``insfil``'s sub-parsers; returns its parser."""
+    p = subparsers.add_parser(
+        "serve", help="run paced to the wall clock with serial endpoints as ptys",
+        description="Run a scenario paced to the wall clock; the chosen serial endpoints appear as ptys "
+                    "(symlinks at the given paths) for pyserial, gpsd or a terminal. Writes the outputs of "
+                    "`insfil run` when it ends (duration, SIGINT or SIGTERM).")
+    add_serve_arguments(p)
+    return p
+
+
+def parse_pty_option(text: str) -> tuple[str, Path]:
+    """``"host=/tmp/nav"`` -> ``("host", Path("/tmp/nav"))``; ServeConfigError otherwise."""
+    from emulator.host.errors import ServeConfigError
+
+    name, sep, path = text.partition("=")
+    name = name.strip()
+    if not sep or not path:
+        raise ServeConfigError(f"--pty {text!r}: expected ENDPOINT=PATH, e.g. --pty host=/tmp/insfil-host")
+    if name not in ENDPOINT_NAMES:
+        raise ServeConfigError(f"--pty {text}: unknown endpoint {name!r} (allowed: {', '.join(ENDPOINT_NAMES)})")
+    return name, Path(path)
+
+
+def parse_pty_mode(text: str) -> int:
+    """``"600"`` or ``"0o640"`` -> the permission bits; ServeConfigError otherwise."""
+    from emulator.host.errors import ServeConfigError
+
+    digits = text[2:] if text.lower().startswith("0o") else text
+    try:
+        mode = int(digits, 8)
+    except ValueError:
+        raise ServeConfigError(f"--pty-mode {text!r}: not an octal number (e.g. 600 or 0o660)") from None
+    if not 0 <= mode <= 0o777:
+        raise ServeConfigError(f"--pty-mode {text!r}: outside 000..777")
+    return mode
+
+
+def _ptys(options: Sequence[str]) -> dict[str, Path]:
+    from emulator.host.errors import ServeConfigError
+
+    out: dict[str, Path] = {}
+    for text in options:
+        name, path = parse_pty_option(text)
+        if name in out:
+            raise ServeConfigError(f"--pty {name}: given twice ({out[name]} and {path})")
+        out[name] = path
+    if not out:
+        raise ServeConfigError("serve: no endpoint asked for (give at least one --pty ENDPOINT=PATH)")
+    return out
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    """Run ``insfil serve`` from parsed arguments; raises Interrupted after SIGINT/SIGTERM."""
+    from emulator import cli
+    from emulator.host.errors import HostEdgeError
+    from emulator.host.server import Server
+    from emulator.run import Interrupted
+
+    try:
+        ptys = _ptys(args.ptys)
+        mode = parse_pty_mode(args.pty_mode)
+    except HostEdgeError as exc:
+        raise cli.UsageError(str(exc)) from None
+    extra = [] if args.duration is None else [f"run.duration_s={args.duration}"]
+    scenario = cli._load(args, extra)
+    out = args.out if args.out is not None else cli._default_out(scenario.name)
+    cli._check_out_dir(out, args.force)
+    try:
+        server = Server(scenario, ptys, speed=args.speed, pty_mode=mode, out_dir=out, plots=not args.no_plots)
+        server.open()
+    except HostEdgeError as exc:
+        raise cli.UsageError(str(exc)) from None
+    caught: list[int] = []
+    old: dict[int, Any] = {}
+    try:
+        for line in server.describe():
+            print(line)
+        if not args.quiet:
+            print(f"serving {scenario.name} at {server.speed:g}x real time for "
+                  f"{scenario.run.duration_s:g} s simulated; outputs to {out}; Ctrl-C or SIGTERM stops")
+        sys.stdout.flush()
+
+        def on_signal(signum: int, _frame: object) -> None:
+            caught.append(signum)
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, on_signal)
+        result = server.run(stop=lambda: bool(caught))
+    finally:
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
+        server.close()
+    if not args.quiet:
+        r = result.report
+        print(f"{out}: {result.status}, {result.elapsed_ps / 1e12:g} s simulated in {r.wall_s:.2f} s at "
+              f"--speed {server.speed:g}; worst output lateness {r.worst_output_lateness_s * 1e3:.1f} ms")
+        sys.stdout.flush()
+    if caught:
+        raise Interrupted(caught[0])
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m emulator.serve ARGS``: the same as ``insfil serve ARGS``, with its exit codes."""
+    from emulator import cli
+    from emulator.errors import ScenarioError
+    from emulator.run import Interrupted
+
+    parser = cli._Parser(prog="python -m emulator.serve",
+                         description="insfil serve: run paced to the wall clock with serial endpoints as ptys.")
+    add_serve_arguments(parser)
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        return cmd_serve(args)
+    except (ScenarioError, cli.UsageError) as exc:
+        print(f"insfil: {exc}" if isinstance(exc, cli.UsageError) else str(exc), file=sys.stderr)
+        return cli.EXIT_BAD_INPUT
+    except Interrupted as exc:
+        return 130 if exc.signum == signal.SIGINT else 143
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

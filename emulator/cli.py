@@ -16,6 +16,7 @@ from pathlib import Path
 
 from emulator import __version__
 from emulator.errors import EmulatorError, ScenarioError
+from emulator.serve import add_serve_parser, cmd_serve
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -81,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(p)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="simulated seconds (default: the scenario's)")
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="output file (default: stdout)")
+
+    add_serve_parser(sub)
     return parser
 
 
@@ -222,7 +225,10 @@ def cmd_nmea(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-COMMANDS = {"run": cmd_run, "validate": cmd_validate, "list": cmd_list, "compare-sync": cmd_compare_sync, "nmea": cmd_nmea}
+COMMANDS = {
+    "run": cmd_run, "validate": cmd_validate, "list": cmd_list, "compare-sync": cmd_compare_sync,
+    "nmea": cmd_nmea, "serve": cmd_serve,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -140,8 +140,11 @@ class HostPort:
     def on_fix(self, fix: NavFix) -> None:
         if not self.binary:
             return
+        # a fix dated far from the run (a replayed log into gps-in) is still reported: its
+        # time saturates at the int64 range of the field (matched_pps is false for it anyway)
+        t_ps = max(-(2**63), min(2**63 - 1, fix.epoch_s * 10**12))
         msg = hp.GpsFix(
-            gps_time_ps=fix.epoch_s * 10**12,
+            gps_time_ps=t_ps,
             arrival_time_ps=fix.arrival_ps,
             latitude_deg_e9=round(fix.lat_deg * 1e9), longitude_deg_e9=round(fix.lon_deg * 1e9),
             altitude_mm=round(self.origin.alt_m * 1000),
@@ -150,6 +153,8 @@ class HostPort:
             hdop_e2=min(0xFFFF, round((fix.hdop or 0.0) * 100)),
             fix_quality=min(255, fix.quality or 0), satellites=min(255, fix.satellites or 0),
             matched_pps=fix.epoch_ps is not None,
+            flags=(hp.GpsFixFlags.HAS_ALTITUDE if fix.quality else hp.GpsFixFlags.NONE)
+            | (hp.GpsFixFlags.HAS_VELOCITY if fix.speed_mps is not None else hp.GpsFixFlags.NONE),
         )
         self.send(fix.arrival_ps, msg.encode())
 

@@ -218,6 +218,7 @@ def ekf_config(s: Scenario) -> EkfConfig:
         init_gyro_exp_amp_sigma_rps=max(abs(gyro_c1_rps) * frac, 1e-6),
         accel_exp_time_const_s=acc_tau,
         gyro_exp_time_const_s=gyro_tau,
+        init_exp_eta_sigma=nominal.eta_sigma,
     )
 
 

@@ -756,6 +756,9 @@ class GpsFix:
 
     ``north_m``/``east_m`` are on the firmware's local tangent plane, ``speed_mps`` the
     ground speed, ``course_rad`` the course over ground from north, clockwise.
+    ``course_valid`` False: the receiver gave no course (an empty RMC/VTG field, when
+    slow); the course update is then skipped and counted like a slow fix, and
+    ``course_rad`` is not used.
     """
 
     valid_time_s: float
@@ -763,12 +766,15 @@ class GpsFix:
     east_m: float
     speed_mps: float
     course_rad: float
+    course_valid: bool = True
 
     def __post_init__(self) -> None:
         for name in ("valid_time_s", "north_m", "east_m", "speed_mps", "course_rad"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise EkfInputError(f"GpsFix.{name}: {value!r} is not a finite number")
+        if not isinstance(self.course_valid, bool):
+            raise EkfInputError(f"GpsFix.course_valid: {self.course_valid!r} is not a bool")
         if self.speed_mps < 0.0:
             raise EkfInputError(f"GpsFix.speed_mps: {self.speed_mps!r} is negative")
 
@@ -1163,7 +1169,7 @@ class NavigationEkf(Generic[S]):
         outcomes: list[ComponentOutcome] = []
         for comp in range(4):
             name = MEASURED_COMPONENTS[comp]
-            if comp == 3 and fix.speed_mps < self.config.course_min_speed_mps:
+            if comp == 3 and (not fix.course_valid or fix.speed_mps < self.config.course_min_speed_mps):
                 st.course_skipped += 1
                 outcomes.append(ComponentOutcome(name, "skipped", math.nan, math.nan, math.nan))
                 continue

@@ -231,6 +231,12 @@ class EkfConfig:
 
     gps_position_sigma_m: float = 2.5
     gps_speed_sigma_mps: float = 0.1
+    #: Speed-independent part of the GPS course σ: R_θ = σ_c² + (σ_v / max(v, floor))²
+    #: (the second term only with ``course_velocity_noise``). A receiver whose course
+    #: noise does not grow when slow (the emulator's) has σ_c alone.
+    gps_course_sigma_rad: float = 0.0
+    #: Include the velocity-noise part (σ_v / max(v_gps, floor))² of R_θ.
+    course_velocity_noise: bool = True
     #: Course updates are skipped below this GPS speed (GPS course is noise when slow).
     course_min_speed_mps: float = 2.0
     #: R_θ = (σ_v / max(v, floor))²: the floor keeps R_θ finite.
@@ -264,7 +270,7 @@ class EkfConfig:
             elif f.name == "origin":
                 if value not in ("first-fix", "absolute"):
                     raise EkfConfigError(f"EkfConfig.origin: {value!r} is not allowed ('first-fix' or 'absolute')")
-            elif f.name in ("delay_compensation", "full_checks"):
+            elif f.name in ("delay_compensation", "full_checks", "course_velocity_noise"):
                 if not isinstance(value, bool):
                     raise EkfConfigError(f"EkfConfig.{f.name}: {value!r} is not a bool")
             elif f.name == "gate_reopen_after":
@@ -290,6 +296,11 @@ class EkfConfig:
         if self.max_step_s < self.nominal_dt_s:
             raise EkfConfigError(
                 f"EkfConfig.max_step_s: {self.max_step_s!r} is shorter than nominal_dt_s {self.nominal_dt_s!r}"
+            )
+        if not self.course_velocity_noise and self.gps_course_sigma_rad == 0.0:
+            raise EkfConfigError(
+                "EkfConfig.gps_course_sigma_rad: 0.0 leaves R_θ = 0 when course_velocity_noise is off "
+                "(give the course σ or turn the velocity-noise term on)"
             )
         if self.course_speed_floor_mps > self.course_min_speed_mps:
             raise EkfConfigError(
@@ -447,6 +458,7 @@ class SensorModel(Generic[S]):
         self._r_pos_y = ar.scalar(config.gps_position_sigma_m**2, plan.cov_q[1])
         self._r_speed = ar.scalar(config.gps_speed_sigma_mps**2, plan.cov_q[2])
         self._sigma_v = ar.scalar(config.gps_speed_sigma_mps, qf.q_speed)
+        self._r_course = ar.scalar(config.gps_course_sigma_rad**2, plan.cov_q[self.observed[3]])
         self._course_floor = ar.scalar(config.course_speed_floor_mps, qf.q_speed)
 
     # ---- layout -----------------------------------------------------------------
@@ -625,17 +637,26 @@ class SensorModel(Generic[S]):
         return ar.rescale(ar.sub(z, state[i]), q, p.res_q[i])  # type: ignore[arg-type]
 
     def measurement_variance(self, component: int, z_speed: S) -> S:
-        """Normalised R of component 0..3; R_θ = (σ_v / max(v_gps, floor))²."""
+        """Normalised R of component 0..3; R_θ = σ_c² + (σ_v / max(v_gps, floor))².
+
+        The velocity term is there only with ``course_velocity_noise`` (and σ_c defaults
+        to 0, so by default R_θ = (σ_v / max(v_gps, floor))²).
+        """
         if component == 0:
             return self._r_pos
         if component == 1:
             return self._r_pos_y
         if component == 2:
             return self._r_speed
+        if not self.config.course_velocity_noise:
+            return self._r_course
         ar = self.ar
         qf = self.plan.formats
         ratio = ar.div(self._sigma_v, ar.maximum(z_speed, self._course_floor), qf.q_speed, qf.q_speed, qf.q_rad)
-        return ar.mul(ratio, ratio, qf.q_rad, qf.q_rad, self.plan.cov_q[self.observed[3]])
+        r = ar.mul(ratio, ratio, qf.q_rad, qf.q_rad, self.plan.cov_q[self.observed[3]])
+        if self.config.gps_course_sigma_rad == 0.0:
+            return r
+        return ar.add(r, self._r_course)
 
     def correct(self, state: Sequence[S], gains: Sequence[S], innovation: S) -> list[S]:
         """x + K̃·r̃·D: every state moved by its normalised gain times the innovation."""

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 from firmware_model.ekf import GpsFix, NavEstimate, ShadowedEkf
 from firmware_model.ekf_model import EkfConfig
@@ -26,6 +27,27 @@ from firmware_model.nav import AssignedSet, NavFix
 
 G0 = 9.80665
 CODE_ZERO = 1 << 23
+
+
+@dataclass(frozen=True)
+class NominalWarmup:
+    """The warm-up drift the firmware is built to expect (the exponential model's prior).
+
+    bias(t) = C2 + C1·(1 − e^(−t/T)) on the *reading* (HARDWARE.md). The filter corrects
+    the reading, a = a1 + ab + a4·â, so its decaying state starts from ab(0) = +C1 (and
+    a1 absorbs −(C2 + C1)), with a3 = −1/T. Defaults: the mid-values of HARDWARE.md's
+    placeholders (gyro C1 0.1..0.3 °/s, T 300..1000 s; the accelerometer's C1 = 1 mg,
+    T = 300 s of the LIS3L02AS4 model). The prior's spread reads those ranges as ±2σ of
+    the parts (the unit-to-unit spread the filter has to learn): σ(C1) = C1/4
+    (0.2 ± 0.1 °/s), σ(η) = σ(ln T) = ln(1000/300)/4 ≈ 0.3 [P].
+    """
+
+    accel_c1_mps2: float = 1e-3 * G0
+    accel_tau_s: float = 300.0
+    gyro_c1_rps: float = math.radians(0.2)
+    gyro_tau_s: float = 650.0
+    amplitude_sigma_fraction: float = 0.25
+    eta_sigma: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -55,13 +77,16 @@ class FilterTask:
         measurement_outages_s: Sequence[tuple[float, float]] = (),
         scaling: SensorScaling = SensorScaling(),
         set_period_s: float = 0.1,
+        reading_rule: Literal["trapezoid", "end"] = "trapezoid",
     ) -> None:
         self.ekf = ShadowedEkf(config)
         self.cpu = cpu
         self.scaling = scaling
         self.outages = [(float(a), float(b)) for a, b in measurement_outages_s]
         self.set_period_s = set_period_s
+        self.reading_rule = reading_rule
         self._last_t: float | None = None
+        self._last_readings: tuple[float, float] | None = None
         self.last_update_s: float | None = None
         self.fixes_used = 0
         self.fixes_ignored_outage = 0
@@ -80,8 +105,19 @@ class FilterTask:
             return
         self._last_t = t
         f = rec.frame
+        accel = self.scaling.accel_mps2(f.ax)
+        gyro = self.scaling.gyro_rps(f.yaw_rate)
+        if self.reading_rule == "trapezoid" and self._last_readings is not None:
+            # a set samples the rates at its time (1 ms windows), not over the 100 ms before
+            # it: the step's mean is the mean of its two ends (exact for a linear change;
+            # holding the end value makes θ lead by ψΔt/2 on every bend, v by aΔt/2)
+            step_accel = 0.5 * (accel + self._last_readings[0])
+            step_gyro = 0.5 * (gyro + self._last_readings[1])
+        else:
+            step_accel, step_gyro = accel, gyro
+        self._last_readings = (accel, gyro)
         before = self.ekf.fixed.cycles
-        self.ekf.time_update(t, self.scaling.accel_mps2(f.ax), self.scaling.gyro_rps(f.yaw_rate), dt)
+        self.ekf.time_update(t, step_accel, step_gyro, dt)
         self.cpu.task(rec.arrival_ps, self.ekf.fixed.cycles - before, "ekf")
         if self.initialised and self.ekf.reference.initialised:
             a = self.ekf.fixed.estimate()
@@ -112,9 +148,11 @@ class FilterTask:
         if self.in_measurement_outage(t):
             self.fixes_ignored_outage += 1
             return
+        # no course field (the receiver leaves it empty when slow): no course update
+        has_course = fix.course_deg is not None
         course = math.radians(fix.course_deg) if fix.course_deg is not None else 0.0
         before = self.ekf.fixed.cycles
-        self.ekf.measurement_update(GpsFix(t, fix.north_m, fix.east_m, fix.speed_mps, course))
+        self.ekf.measurement_update(GpsFix(t, fix.north_m, fix.east_m, fix.speed_mps, course, has_course))
         self.cpu.task(fix.arrival_ps, self.ekf.fixed.cycles - before, "ekf")
         self.fixes_used += 1
         self.last_update_s = t

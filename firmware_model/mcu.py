@@ -144,6 +144,48 @@ class Cpu:
             stats.max_latency_ps = latency
         return start, end
 
+    def interrupt_many(self, times_ps: list[int], cycles: int, name: str) -> list[int]:
+        """:meth:`interrupt` for each request time in order (the bytes of a message, one
+        receive handler each); returns the handlers' body starts. Same results, one call."""
+        if self.entry_jitter_cycles or cycles < 0:
+            return [self.interrupt(t, cycles, name)[0] for t in times_ps]
+        clock = self.clock
+        cycles_at = clock.cycles_at
+        time_of_cycle = clock.time_of_cycle
+        entry = self.irq_entry_cycles
+        busy = self._irq_busy
+        free_from = self._irq_free_from
+        insort = bisect.insort
+        starts = []
+        max_lat = self.max_latency_ps
+        stats = self.handlers.get(name)
+        if stats is None:
+            stats = self.handlers[name] = HandlerStats()
+        for t in times_ps:
+            begin = free_from(t) if busy else t
+            c0 = (cycles_at(begin - 1) + 1 if begin > 0 else 0) + entry
+            start = time_of_cycle(c0)
+            end = time_of_cycle(c0 + cycles)
+            insort(busy, (begin, end))
+            if end > self.busy_until_ps:
+                self.busy_until_ps = end
+            if self.task_busy_until_ps > t:
+                self.task_busy_until_ps += end - begin
+            lat = start - t
+            if lat > max_lat:
+                max_lat = lat
+            if lat > stats.max_latency_ps:
+                stats.max_latency_ps = lat
+            starts.append(start)
+        if len(busy) > 4096:
+            del busy[:2048]
+        n = len(times_ps)
+        self.busy_cycles += (cycles + entry) * n
+        self.max_latency_ps = max_lat
+        stats.calls += n
+        stats.cycles += cycles * n
+        return starts
+
     def task(self, t_ready_ps: int, cycles: int, name: str) -> int:
         """Background work of ``cycles`` ready at t; returns its end (ps), handlers known so far included."""
         begin = max(t_ready_ps, self.task_busy_until_ps, self.busy_until_ps)

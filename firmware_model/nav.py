@@ -269,8 +269,7 @@ class NavFirmware:
         """One receive interrupt per byte (trigger level 1), each at its byte's arrival."""
         cfg = self.cfg
         cycles = cfg.uart_rx_handler_cycles + cfg.uart_rx_cycles_per_byte
-        irq = self.cpu.interrupt
-        return [irq(t, cycles, name)[0] for t, _, _ in items]
+        return self.cpu.interrupt_many([t for t, _, _ in items], cycles, name)
 
     def _link_batch(self, items: list[tuple[int, int, int]]) -> None:
         """UART1: a message's bytes, each read by its own handler; frames decoded as they complete."""

@@ -111,6 +111,9 @@ def test_no_set_lost_or_duplicated_and_no_mid_cycle_start(per_pps_600):
     assert bench.sync.sets_total == 6000 == bench.frames_completed
     assert c.sets_lost == 0 and c.sets_duplicated == 0
     assert bench.inertial.mid_cycle_starts == 0 and bench.inertial.free_run_entries == 0
+    # the 32-bit capture timer wrapped 8 times in 600 s (every 71.6 s): the sets above were
+    # assigned across every wrap with the bound held
+    assert bench.nav.counters.timer_wraps == 8
 
 
 def test_single_error_at_600_s_is_the_crystal_difference():

@@ -15,6 +15,20 @@
   its epoch.
 * During a receiver outage the sentences say so (GGA quality 0, RMC status V, empty
   position fields); PPS keeps going unless ``pps_during_outage`` is false.
+
+Faults (installed by :mod:`emulator.faults` before the run; each applies to the epochs
+whose time lies in its interval [start_ps, end_ps)):
+
+* :meth:`GpsReceiver.add_pps_loss`: no PPS pulse (neither edge); NMEA goes on.
+* :meth:`GpsReceiver.add_invalid_fix`: the sentences report no fix, as in an outage.
+* :meth:`GpsReceiver.add_position_jump`: the reported position is offset north/east.
+* :meth:`GpsReceiver.add_garbage`: each character of the burst is replaced, with a
+  probability, by one of the 255 other byte values (the fault's own random stream).
+* :meth:`GpsReceiver.add_baud_change`: the burst leaves through another transmitter on
+  the same wire (another baud rate), after whatever is still being sent.
+
+The receiver's own random stream is drawn exactly as without faults, so a fault changes
+nothing but what it is about.
 """
 
 from __future__ import annotations
@@ -61,6 +75,15 @@ class GpsConfig:
     satellites: int = 9
     hdop: float = 0.9
     emit_nmea: bool = True
+
+
+@dataclass
+class GpsFaultTally:
+    """What one installed receiver fault did: epochs it hit, bytes and sentences changed."""
+
+    epochs: int = 0
+    bytes: int = 0
+    sentences: int = 0
 
 
 @dataclass(frozen=True)
@@ -118,6 +141,118 @@ class GpsReceiver:
         self.bytes_sent = 0
         self._outages_ps = [(int(a * PS_PER_S), int(b * PS_PER_S)) for a, b in config.outages]
         self._epoch = 0
+        # faults
+        self._pps_losses: list[tuple[int, int, GpsFaultTally]] = []
+        self._invalid: list[tuple[int, int, GpsFaultTally]] = []
+        self._jumps: list[tuple[int, int, float, float, GpsFaultTally]] = []
+        self._garbage: list[tuple[int, int, float, np.random.Generator, GpsFaultTally]] = []
+        self._bauds: list[tuple[int, int, UartTransmitter, GpsFaultTally]] = []
+        self.pps_edges_skipped = 0
+        self.fixes_invalidated = 0
+        self.fixes_jumped = 0
+        self.bytes_replaced = 0
+        self.sentences_garbled = 0
+        self.bursts_off_baud = 0
+
+    # ------------------------------------------------------------------ faults
+
+    @staticmethod
+    def _interval(start_ps: int, end_ps: int) -> tuple[int, int]:
+        for name, value in (("start_ps", start_ps), ("end_ps", end_ps)):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"GPS fault {name} must be an int number of picoseconds, not {value!r}")
+        if end_ps < start_ps:
+            raise ValueError(f"GPS fault interval ends ({end_ps} ps) before it starts ({start_ps} ps)")
+        return start_ps, end_ps
+
+    def add_pps_loss(self, start_ps: int, end_ps: int) -> GpsFaultTally:
+        """No PPS pulse for the epochs in [start_ps, end_ps); returns the tally of pulses skipped."""
+        tally = GpsFaultTally()
+        self._pps_losses.append((*self._interval(start_ps, end_ps), tally))
+        return tally
+
+    def add_invalid_fix(self, start_ps: int, end_ps: int) -> GpsFaultTally:
+        """Report no fix (GGA quality 0, RMC status V) for the epochs in the interval."""
+        tally = GpsFaultTally()
+        self._invalid.append((*self._interval(start_ps, end_ps), tally))
+        return tally
+
+    def add_position_jump(self, start_ps: int, end_ps: int, north_m: float, east_m: float) -> GpsFaultTally:
+        """Offset the reported position by (north_m, east_m) for the epochs in the interval."""
+        a, b = self._interval(start_ps, end_ps)
+        if not (math.isfinite(north_m) and math.isfinite(east_m)):
+            raise ValueError(f"position jump must be finite, not ({north_m!r}, {east_m!r}) m")
+        tally = GpsFaultTally()
+        self._jumps.append((a, b, float(north_m), float(east_m), tally))
+        return tally
+
+    def add_garbage(self, start_ps: int, end_ps: int, probability: float, rng: np.random.Generator) -> GpsFaultTally:
+        """Replace each NMEA character of the epochs in the interval with probability ``probability``."""
+        a, b = self._interval(start_ps, end_ps)
+        if not 0.0 < probability <= 1.0:
+            raise ValueError(f"garbage probability {probability!r} is not in (0, 1]")
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"garbage needs a numpy Generator, not {type(rng).__name__}")
+        tally = GpsFaultTally()
+        self._garbage.append((a, b, float(probability), rng, tally))
+        return tally
+
+    def add_baud_change(self, start_ps: int, end_ps: int, uart: UartTransmitter) -> GpsFaultTally:
+        """Send the bursts of the epochs in the interval through ``uart`` (same wire, other baud)."""
+        a, b = self._interval(start_ps, end_ps)
+        if uart.wire is not self.uart.wire:
+            raise ValueError(f"the other transmitter {uart.name!r} must drive the receiver's wire {self.uart.wire.name!r}")
+        tally = GpsFaultTally()
+        self._bauds.append((a, b, uart, tally))
+        return tally
+
+    @staticmethod
+    def _hit(intervals: Sequence[tuple], t_ps: int) -> bool:
+        """Whether t lies in one of the intervals; each one holding it counts the epoch."""
+        hit = False
+        for iv in intervals:
+            if iv[0] <= t_ps < iv[1]:
+                iv[-1].epochs += 1
+                hit = True
+        return hit
+
+    def _garble(self, epoch_ps: int, sentences: list[bytes]) -> list[bytes]:
+        for a, b, p, rng, tally in self._garbage:
+            if not a <= epoch_ps < b:
+                continue
+            tally.epochs += 1
+            out = []
+            for text in sentences:
+                data = np.frombuffer(text, dtype=np.uint8)
+                hit = rng.random(len(data)) < p
+                shift = rng.integers(1, 256, size=len(data))
+                if hit.any():
+                    data = np.where(hit, (data.astype(np.int64) + shift) % 256, data).astype(np.uint8)
+                    n = int(hit.sum())
+                    self.bytes_replaced += n
+                    self.sentences_garbled += 1
+                    tally.bytes += n
+                    tally.sentences += 1
+                out.append(data.tobytes())
+            sentences = out
+        return sentences
+
+    def _send(self, epoch_ps: int, burst: bytes) -> None:
+        if not self._bauds:
+            self.uart.write_bytes(burst)
+            return
+        uart = self.uart
+        tally = None
+        for a, b, alt, t in self._bauds:
+            if a <= epoch_ps < b:
+                uart, tally = alt, t
+        if tally is not None:
+            self.bursts_off_baud += 1
+            tally.epochs += 1
+            tally.bytes += len(burst)
+        # one line: a burst waits for whatever another transmitter is still sending
+        busy_until = max([self.uart.last_end_ps] + [alt.last_end_ps for _, _, alt, _ in self._bauds])
+        uart.write_bytes(burst, at_ps=max(self.kernel.now, busy_until))
 
     def start(self, until_ps: int) -> None:
         """Schedule epochs 0..floor(until) (each schedules its own PPS and burst)."""
@@ -135,7 +270,9 @@ class GpsReceiver:
         jitter_ps = int(round(float(self.rng.normal(0.0, cfg.pps_jitter_ns)) * 1000))
         latency_ps = int(round(float(self.rng.uniform(cfg.latency_min_ms, cfg.latency_max_ms)) * PS_PER_MS))
         pps_ps: int | None = None
-        if not outage or cfg.pps_during_outage:
+        if self._pps_losses and self._hit(self._pps_losses, epoch_ps):
+            self.pps_edges_skipped += 1
+        elif not outage or cfg.pps_during_outage:
             pps_ps = max(epoch_ps + jitter_ps, self.kernel.now)
             self.kernel.schedule(pps_ps, self._pps_edge, 1)
             self.kernel.schedule(pps_ps + int(cfg.pps_width_ms * PS_PER_MS), self._pps_edge, 0)
@@ -178,6 +315,12 @@ class GpsReceiver:
                 north, east = self._hold
             else:
                 self._hold = None
+        for a, b, jn, je, tally in self._jumps:
+            if a <= epoch_ps < b:
+                north += jn
+                east += je
+                self.fixes_jumped += 1
+                tally.epochs += 1
         speed = max(0.0, vel.speed_mps + dv)
         course: float | None = (math.degrees(vel.course_rad) + dc) % 360.0
         if speed < cfg.min_speed_for_course_mps:
@@ -186,10 +329,16 @@ class GpsReceiver:
         utc = cfg.start_utc + dt.timedelta(seconds=k)
         sod = utc.hour * 3600 + utc.minute * 60 + utc.second
         valid = not outage
-        burst = self._sentences(sod, utc.date(), valid, lat, lon, speed, course)
+        if valid and self._invalid and self._hit(self._invalid, epoch_ps):
+            valid = False
+            self.fixes_invalidated += 1
+        sentences = self._sentences(sod, utc.date(), valid, lat, lon, speed, course)
+        if self._garbage:
+            sentences = self._garble(epoch_ps, sentences)
+        burst = b"".join(sentences)
         start = self.kernel.now
         if cfg.emit_nmea:
-            self.uart.write_bytes(burst)
+            self._send(epoch_ps, burst)
             self.bytes_sent += len(burst)
         fix = GpsFix(
             epoch=k, epoch_ps=epoch_ps, pps_ps=pps_ps, utc=utc, valid=valid,
@@ -201,7 +350,7 @@ class GpsReceiver:
         for listener in self.fix_listeners:
             listener(fix)
 
-    def _sentences(self, sod: float, day: dt.date, valid: bool, lat: float, lon: float, speed: float, course: float | None) -> bytes:
+    def _sentences(self, sod: float, day: dt.date, valid: bool, lat: float, lon: float, speed: float, course: float | None) -> list[bytes]:
         cfg = self.cfg
         out = []
         for kind in cfg.sentences:
@@ -224,7 +373,7 @@ class GpsReceiver:
             else:
                 raise ValueError(f"Not a sentence the receiver can send: {kind!r} (allowed: GGA, RMC, VTG, ZDA)")
         self.sentences_sent += len(out)
-        return b"".join(out)
+        return out
 
 
 def fix_as_mapping(fix: GpsFix) -> dict[str, object]:
@@ -232,4 +381,4 @@ def fix_as_mapping(fix: GpsFix) -> dict[str, object]:
     return {f: getattr(fix, f) for f in GpsFix.__dataclass_fields__}
 
 
-__all__: Sequence[str] = ["GpsConfig", "GpsFix", "GpsReceiver", "MPS_PER_KNOT", "fix_as_mapping"]
+__all__: Sequence[str] = ["GpsConfig", "GpsFaultTally", "GpsFix", "GpsReceiver", "MPS_PER_KNOT", "fix_as_mapping"]

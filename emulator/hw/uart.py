@@ -495,9 +495,30 @@ class Wire:
             rx._pending = None
 
     def prune_before(self, t_ps: int) -> None:
-        """Forget frames that ended at or before t (the receiver has passed them)."""
+        """Forget frames that ended at or before t (the receiver has passed them).
+
+        Also, with no forced level on the line, a frame that the receiver (calling this
+        as it delivers a byte, at kernel time ``now``) is inside of, or has just left,
+        and whose remaining bits are all mark: the line reads mark after ``now`` with or
+        without it. Dropping it lets the receiver prove the line idle and take its fast
+        path again after a byte it had to decode sample by sample.
+        """
         frames = self.frames
         while frames and frames[0].end_ps <= t_ps:
+            frames.popleft()
+        rx = self.receiver
+        if rx is None or self.overrides:
+            return
+        now = rx.kernel.now
+        while frames:
+            fr = frames[0]
+            if fr.end_ps > now:
+                if fr.start_ps >= now:
+                    break
+                edges = fr.edges()
+                j = bisect.bisect_left(edges, now) - 1  # bit j holds (edges[j], edges[j+1]] and now
+                if not all(fr.levels[j:]):
+                    break
             frames.popleft()
 
     def override_touches(self, t0: int, t1: int) -> bool:

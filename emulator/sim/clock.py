@@ -24,6 +24,11 @@ division of Python ints.
 The initial phase (a fraction of a cycle at t = 0) is a parameter, so two boards'
 clocks need not start in step.
 
+Frequency steps (:meth:`QuartzClock.add_step`, a thermal or mechanical shock) add a
+constant to the relative error from a segment boundary on. A step may only touch
+segments not generated yet, so every mapping already handed out stays valid, and the
+phase is continuous across the step: the mapping stays exact.
+
 ``DerivedClock`` (a PLL multiplier or a peripheral divider) counts ``mul/div`` of its
 parent's phase, so CCLK = 12 MHz x 5 and PCLK = CCLK / 4 come from the one crystal.
 """
@@ -160,6 +165,7 @@ class QuartzClock:
         self._rel_error: list[float] = []  # relative frequency error per segment
         self._rate: list[int] = []  # phase units per ps, per segment
         self._phase: list[int] = [int(Fraction(initial_phase) * self.unit)]  # phase at segment starts
+        self._steps: list[tuple[int, float]] = []  # (first segment, relative step) from add_step
         # fast-path cache: the segment of the last query
         self._k = 0
 
@@ -167,11 +173,46 @@ class QuartzClock:
 
     def relative_error_model(self, t_s: float) -> float:
         """Deterministic part of the relative frequency error at ``t_s`` (no wander)."""
-        return (
+        rel = (
             self.offset_ppm * 1e-6
             + self.cut.relative_error(self.temperature.at(t_s))
             + self.aging_ppm_per_year * 1e-6 * t_s / SECONDS_PER_YEAR
         )
+        for k0, step in self._steps:
+            # steps begin on segment boundaries; segments are sampled at their midpoints,
+            # half a segment away from any boundary, so this comparison cannot round wrong
+            if t_s * PS_PER_S >= k0 * self.segment_ps:
+                rel += step
+        return rel
+
+    @property
+    def generated_until_ps(self) -> int:
+        """End of the segments generated so far: a step may begin at this time or later."""
+        return len(self._rate) * self.segment_ps
+
+    def add_step(self, t_ps: int, ppm: float) -> int:
+        """Add ``ppm`` to the frequency offset from the first segment boundary at or after ``t_ps``.
+
+        Returns that boundary (ps), where the step takes effect. The segments before it
+        keep their rates, so the mapping stays exact and the phase continuous. Only
+        segments not generated yet may change (a conversion at or after a time generates
+        its segment): a boundary before :attr:`generated_until_ps` raises
+        :class:`ClockRangeError`.
+        """
+        if isinstance(t_ps, bool) or not isinstance(t_ps, int):
+            raise TypeError(f"clock {self.name}: step time must be an int number of picoseconds, not {t_ps!r}")
+        if isinstance(ppm, bool) or not isinstance(ppm, (int, float)) or not math.isfinite(ppm):
+            raise TypeError(f"clock {self.name}: step must be a finite number of ppm, not {ppm!r}")
+        if t_ps < 0:
+            raise ClockRangeError(f"clock {self.name}: step at a time before 0 ({t_ps} ps)")
+        k0 = -(-t_ps // self.segment_ps)
+        if k0 < len(self._rate):
+            raise ClockRangeError(
+                f"clock {self.name}: a step at {t_ps} ps would begin at {k0 * self.segment_ps} ps, inside the "
+                f"segments already generated (up to {self.generated_until_ps} ps); add steps before the run reaches them"
+            )
+        self._steps.append((k0, float(ppm) * 1e-6))
+        return k0 * self.segment_ps
 
     def _extend(self) -> None:
         k = len(self._rate)

@@ -21,6 +21,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from emulator.faults import apply_faults
 from emulator.hw import sensors as sensors_mod
 from emulator.hw import vehicle as veh
 from emulator.hw.ad7739 import AD7739
@@ -529,6 +530,8 @@ class Bench:
         self.gps.fix_listeners.append(self._gps_fix)
         self.nav.on_fix.append(self._nav_fix)
         self._hook_cycle_starts()
+        # [[faults]]: installed last, on the wires, boards and receiver built above
+        self.faults = apply_faults(self)
 
     # ------------------------------------------------------------------ configuration the firmware knows
 
@@ -741,4 +744,4 @@ class Bench:
         return self.ekf_metrics.summary(self.duration_ps if elapsed_ps is None else elapsed_ps)
 
     def fault_summary(self) -> list:
-        return []
+        return self.faults.summary(self, self.kernel.now)

@@ -603,7 +603,9 @@ def test_decoder_agrees_with_parse_sentence(line: bytes, max_length: int, need_s
         assert not records or records[0].offset > 0
     else:
         assert [r.sentence for r in records] == [expected]
-        assert records[0].raw == line and records[0].offset == 0
+        # a mutated line ending in CR is a CR LF sentence once the LF is added: the
+        # terminator is not part of raw
+        assert records[0].raw == (line[:-1] if line.endswith(b"\r") else line) and records[0].offset == 0
 
 
 # ---------------------------------------------------------------------------------------

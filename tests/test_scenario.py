@@ -351,7 +351,8 @@ def test_numbers_round_trip_through_the_writer(x: float | int) -> None:
 @settings(max_examples=200, deadline=None)
 @given(st.text(alphabet=st.characters(blacklist_categories=["Cs"])))
 def test_strings_round_trip_through_the_writer(text: str) -> None:
-    assert tomllib.loads(dumps({"v": text, text: 1}))["v"] == text
+    assert tomllib.loads(dumps({"v": text, "keys": {text: 1}}))["v"] == text
+    assert tomllib.loads(dumps({"keys": {text: 1}}))["keys"] == {text: 1}
     assert tomllib.loads(dumps({"t": {text: [text]}}))["t"] == {text: [text]}
 
 

@@ -93,6 +93,14 @@ class Uart16550:
             return
         self.bytes_in += len(items)
         self.rda_interrupts += len(items)
+        for _, _, flags in items:
+            if flags:
+                if flags & FE:
+                    self.framing_errors += 1
+                if flags & PE:
+                    self.parity_errors += 1
+                if flags & BI:
+                    self.breaks += 1
         self.on_batch(items)
 
     def _character_timeout(self) -> None:

@@ -15,6 +15,12 @@ from hypothesis import HealthCheck, settings
 ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+# The installed package's pytest plugin (entry point ``insfil``) may have imported an
+# installed copy of our packages before this file ran: the tests are about this checkout.
+for _name in [m for m in sys.modules if m.split(".")[0] in ("emulator", "firmware_model", "protocol")]:
+    _file = getattr(sys.modules[_name], "__file__", None) or ""
+    if _file and not Path(_file).resolve().is_relative_to(ROOT):
+        del sys.modules[_name]
 
 settings.register_profile(
     "ci", derandomize=True, deadline=None, print_blob=True,

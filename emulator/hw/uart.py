@@ -774,7 +774,11 @@ class UartReceiver:
             and not wire.overrides
             and nxt.start_ps > hunt_time
         ):
-            items = self._fast_decode_run([nxt, *later] if later and nxt.levels[-1] else [nxt])
+            if later and nxt.levels[-1]:
+                items = self._fast_decode_run([nxt, *later])
+            else:
+                one = self._fast_decode(nxt)
+                items = [one] if one is not None else []
             if items:
                 # A message's clean bytes (back to back) are decoded now and handed to a
                 # batching sink at the last byte's delivery time, each with its own instant

@@ -17,6 +17,7 @@ from pathlib import Path
 from emulator import __version__
 from emulator.errors import EmulatorError, ScenarioError
 from emulator.serve import add_serve_parser, cmd_serve
+from emulator.sweep import add_sweep_parser, cmd_sweep
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -84,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, metavar="FILE", help="output file (default: stdout)")
 
     add_serve_parser(sub)
+    add_sweep_parser(sub)
     return parser
 
 
@@ -227,7 +229,7 @@ def cmd_nmea(args: argparse.Namespace) -> int:
 
 COMMANDS = {
     "run": cmd_run, "validate": cmd_validate, "list": cmd_list, "compare-sync": cmd_compare_sync,
-    "nmea": cmd_nmea, "serve": cmd_serve,
+    "nmea": cmd_nmea, "serve": cmd_serve, "sweep": cmd_sweep,
 }
 
 

@@ -651,14 +651,44 @@ class UartTransmitter:
 
         The bytes form one message: all but the last are marked as not ending a burst, so a
         receiver whose sink takes batches may deliver them together (at their own times)."""
+        n = len(data)
+        if n == 0:
+            return self.last_end_ps
         self._burst = True
         try:
-            n = len(data)
-            for i, b in enumerate(data):
-                self._burst_last = i == n - 1
-                self.write(b, at_ps)
+            if n == 1 or "write" in self.__dict__:
+                # one byte, or write() replaced on this transmitter (a fault routes it)
+                for i, b in enumerate(data):
+                    self._burst_last = i == n - 1
+                    self.write(b, at_ps)
+                return self.last_end_ps
+            data = bytes(data)
+            self._burst_last = False
+            self.write(data[0], at_ps)
         finally:
             self._burst = False
+        # The rest follow back to back (the same arithmetic as write(), inlined: hot path)
+        baud = self.baud
+        num, den, pn, pd = baud._num, baud._den, baud._phase_num, baud._phase_den
+        time_of_phase = baud.crystal.time_of_phase
+        tpf = self._ticks_per_frame
+        levels = self._levels
+        carry = self.wire.carry
+        n0 = self._next_free_tick
+        start = self.last_end_ps
+        last = n - 1
+        for i in range(1, n):
+            b = data[i]
+            end_tick = n0 + tpf
+            end = time_of_phase(-((-(-((-end_tick * num) // den)) * pn) // pd))
+            frame = Frame(baud, n0, levels[b], b, start, end)
+            if i != last:
+                frame.burst_end = False
+            self._next_free_tick = end_tick
+            self.last_end_ps = end
+            self.bytes_sent += 1
+            carry(frame)
+            n0, start = end_tick, end
         return self.last_end_ps
 
     def write_burst(self, data: bytes, at_ps: int | None = None) -> int:

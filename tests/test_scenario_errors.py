@@ -332,3 +332,25 @@ def test_wrong_python_types_are_programming_errors() -> None:
         load_scenario(42)  # type: ignore[arg-type]
     with pytest.raises(TypeError):
         load_scenario({}, "run.seed=1")
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+def test_bad_scenario_through_the_cli_exits_2_with_the_same_one_line(tmp_path: Path, case: Case, capsys) -> None:
+    """`insfil run FILE --set ...` prints exactly the loader's message, one line, exit 2."""
+    from emulator.cli import main
+
+    path = _write(tmp_path, case.toml)
+    argv = ["run", str(path), "--out", str(tmp_path / "out"), "--quiet", "--no-plots"]
+    for o in case.overrides:
+        argv += ["--set", o]
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = err.splitlines()
+    assert len(lines) == 1 and "Traceback" not in err
+    if case.message.startswith("re:"):
+        pattern = case.message[3:].replace("\\{file\\}", re.escape(str(path)))
+        assert re.fullmatch(pattern, lines[0]), lines[0]
+    else:
+        assert lines[0] == case.message.replace("{file}", str(path))
+    assert not (tmp_path / "out").exists()  # nothing written for a scenario that cannot run

@@ -220,6 +220,7 @@ def ekf_config(s: Scenario) -> EkfConfig:
         accel_exp_time_const_s=acc_tau,
         gyro_exp_time_const_s=gyro_tau,
         init_exp_eta_sigma=nominal.eta_sigma,
+        midpoint_position=True,
     )
 
 

@@ -200,6 +200,12 @@ class EkfConfig:
     gyro_noise_rps: float = 0.005
     #: Extra random walk on x and y (unmodelled slip, Euler integration error).
     position_rw_m_per_sqrt_s: float = 0.0
+    #: Integrate x, y with the speed and course at the middle of the step (v + aΔt/2,
+    #: θ + ψΔt/2) instead of at its start. The start-of-step (Euler) form lags half a step:
+    #: v²Δt²/(2R) cross-track per step on a bend of radius R (14 mm at 10 m/s on 36.5 m,
+    #: 0.14 m between two fixes). The Jacobian keeps its pattern (the O(Δt²) terms that
+    #: couple x, y to the sensor parameters are left out).
+    midpoint_position: bool = False
     accel_bias_rw_mps2_per_sqrt_s: float = 2e-4
     accel_scale_rw_per_sqrt_s: float = 2e-5
     gyro_bias_rw_rps_per_sqrt_s: float = 2e-5
@@ -270,7 +276,7 @@ class EkfConfig:
             elif f.name == "origin":
                 if value not in ("first-fix", "absolute"):
                     raise EkfConfigError(f"EkfConfig.origin: {value!r} is not allowed ('first-fix' or 'absolute')")
-            elif f.name in ("delay_compensation", "full_checks", "course_velocity_noise"):
+            elif f.name in ("delay_compensation", "full_checks", "course_velocity_noise", "midpoint_position"):
                 if not isinstance(value, bool):
                     raise EkfConfigError(f"EkfConfig.{f.name}: {value!r} is not a bool")
             elif f.name == "gate_reopen_after":
@@ -460,6 +466,7 @@ class SensorModel(Generic[S]):
         self._sigma_v = ar.scalar(config.gps_speed_sigma_mps, qf.q_speed)
         self._r_course = ar.scalar(config.gps_course_sigma_rad**2, plan.cov_q[self.observed[3]])
         self._course_floor = ar.scalar(config.course_speed_floor_mps, qf.q_speed)
+        self._half = ar.scalar(0.5, qf.q_trig)
 
     # ---- layout -----------------------------------------------------------------
 
@@ -562,18 +569,32 @@ class SensorModel(Generic[S]):
     ) -> tuple[list[S], list[S], S]:
         """x, y, v, θ after the step, the four F entries of the x and y rows, and v·Δt.
 
-        x' = x + v cos θ Δt, y' = y + v sin θ Δt, v' = v + a Δt, θ' = θ + ψ Δt.
+        x' = x + v cos θ Δt, y' = y + v sin θ Δt, v' = v + a Δt, θ' = θ + ψ Δt; with
+        ``midpoint_position`` v and θ in the x, y rows (and their F entries) are the
+        mid-step v + aΔt/2 and θ + ψΔt/2.
         """
         ar = self.ar
         p = self.plan
         qf = p.formats
         x, y, v, th = state[0], state[1], state[2], state[3]
-        c, s = ar.cos_sin(th, qf.q_trig)
-        vdt = ar.mul(v, dt, qf.q_speed, qf.q_dt, qf.q_pos)  # distance travelled, m
-        x1 = ar.add(x, ar.mul(vdt, c, qf.q_pos, qf.q_trig, qf.q_pos))
-        y1 = ar.add(y, ar.mul(vdt, s, qf.q_pos, qf.q_trig, qf.q_pos))
-        v1 = ar.add(v, ar.mul(accel_true, dt, qf.q_accel, qf.q_dt, qf.q_speed))
-        th1 = ar.angle_add(th, ar.mul(rate_true, dt, qf.q_rate, qf.q_dt, qf.q_rad), qf.q_rad)
+        if self.config.midpoint_position:
+            dv = ar.mul(accel_true, dt, qf.q_accel, qf.q_dt, qf.q_speed)
+            dth = ar.mul(rate_true, dt, qf.q_rate, qf.q_dt, qf.q_rad)
+            half = self._half
+            c, s = ar.cos_sin(ar.angle_add(th, ar.mul(dth, half, qf.q_rad, qf.q_trig, qf.q_rad), qf.q_rad), qf.q_trig)
+            v_mid = ar.add(v, ar.mul(dv, half, qf.q_speed, qf.q_trig, qf.q_speed))
+            vdt = ar.mul(v_mid, dt, qf.q_speed, qf.q_dt, qf.q_pos)  # distance travelled, m
+            x1 = ar.add(x, ar.mul(vdt, c, qf.q_pos, qf.q_trig, qf.q_pos))
+            y1 = ar.add(y, ar.mul(vdt, s, qf.q_pos, qf.q_trig, qf.q_pos))
+            v1 = ar.add(v, dv)
+            th1 = ar.angle_add(th, dth, qf.q_rad)
+        else:
+            c, s = ar.cos_sin(th, qf.q_trig)
+            vdt = ar.mul(v, dt, qf.q_speed, qf.q_dt, qf.q_pos)  # distance travelled, m
+            x1 = ar.add(x, ar.mul(vdt, c, qf.q_pos, qf.q_trig, qf.q_pos))
+            y1 = ar.add(y, ar.mul(vdt, s, qf.q_pos, qf.q_trig, qf.q_pos))
+            v1 = ar.add(v, ar.mul(accel_true, dt, qf.q_accel, qf.q_dt, qf.q_speed))
+            th1 = ar.angle_add(th, ar.mul(rate_true, dt, qf.q_rate, qf.q_dt, qf.q_rad), qf.q_rad)
         jq = p.jac_q
         jac = [
             ar.mul(c, dt, qf.q_trig, qf.q_dt, jq[0]),  # ∂x'/∂v = cos θ Δt

@@ -1,0 +1,367 @@
+"""The navigation EKF in the full loop: both boards, the GPS receiver, the sensors and the
+vehicle, through :func:`emulator.run.run_scenario` (what ``insfil run`` does).
+
+* the fixed-point filter against its float64 shadow, with GPS and through the outage;
+* no saturation in nominal runs;
+* the scale parameters (a2/a4, g2/g4) within 3σ of the truth by 300 s on stadium_paper,
+  the truth derived here from the sensor model's errors and the firmware's nominal
+  conversion;
+* the paper's experiment: over the measurement outage the exponential model's maximum
+  position error is smaller than the bias/scale model's (default seed here, 20 seeds in
+  the slow study), reported with its north and east amplitudes;
+* fixes fused at their PPS epoch (delay compensation) against fixes applied on arrival;
+* consistency of the full loop on a matched-truth configuration (slow, 20 seeds).
+
+The numbers these tests see are in docs/ekf.md ("In the loop").
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from emulator.bench import Bench
+from emulator.hw import sensors as sensors_mod
+from emulator.run import run_scenario
+from emulator.scenario import load_scenario
+from emulator.sim.time import PS_PER_S
+
+G0 = 9.80665
+OUTAGE_START_S = 300.0
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+@dataclass
+class LoopRun:
+    """One run's summary and its ekf.csv (numeric columns as arrays, parameters as rows)."""
+
+    summary: dict
+    columns: dict[str, np.ndarray]
+    param_names: list[str]
+    params: np.ndarray  # one row per step
+    param_sigmas: np.ndarray
+
+    @property
+    def ekf(self) -> dict:
+        return self.summary["ekf"]
+
+    def at(self, t_s: float) -> int:
+        """Index of the last row at or before ``t_s``."""
+        return int(np.searchsorted(self.columns["t_s"], t_s, side="right")) - 1
+
+    def outage_amplitudes(self, start_s: float = OUTAGE_START_S) -> tuple[float, float, float]:
+        """(max horizontal error, max |north error|, max |east error|) from ``start_s`` on."""
+        c = self.columns
+        m = c["t_s"] >= start_s
+        dn = c["north_m"][m] - c["true_north_m"][m]
+        de = c["east_m"][m] - c["true_east_m"][m]
+        return float(np.max(np.hypot(dn, de))), float(np.max(np.abs(dn))), float(np.max(np.abs(de)))
+
+
+def read_ekf_csv(path: Path) -> tuple[dict[str, np.ndarray], list[str], np.ndarray, np.ndarray]:
+    with open(path, encoding="ascii", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows, f"{path} has no rows"
+    text = {"param_names", "params", "param_sigmas"}
+    columns = {k: np.array([float(r[k]) for r in rows]) for k in rows[0] if k not in text}
+    names = rows[0]["param_names"].split()
+    params = np.array([[float(x) for x in r["params"].split()] for r in rows])
+    sigmas = np.array([[float(x) for x in r["param_sigmas"].split()] for r in rows])
+    return columns, names, params, sigmas
+
+
+def loop_run(scenario: str, overrides: Sequence[str], out_dir: Path, seed: int | None = None) -> LoopRun:
+    result = run_scenario(scenario, list(overrides), seed=seed, out_dir=out_dir)
+    columns, names, params, sigmas = read_ekf_csv(out_dir / "timeseries" / "ekf.csv")
+    return LoopRun(result.summary, columns, names, params, sigmas)
+
+
+def wrap_deg(d: np.ndarray) -> np.ndarray:
+    return (d + 180.0) % 360.0 - 180.0
+
+
+def mean_scalar_nis(ekf: dict) -> float:
+    """Mean r²/S over the fused components. Every fix of these runs is fast enough for its
+    course to be fused, so each component has as many innovations and the mean of the four
+    per-component means is the mean over every scalar innovation."""
+    nis = ekf["mean_nis"]
+    return sum(nis[c] for c in ("x", "y", "v", "theta")) / 4.0
+
+
+# --------------------------------------------------------------------------- the paper's runs
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory: pytest.TempPathFactory) -> dict[str, LoopRun]:
+    """stadium_paper as bundled (600 s, outage from 300 s), once per sensor model."""
+    return {
+        model: loop_run("stadium_paper", [f"ekf.model={model}"], tmp_path_factory.mktemp(model))
+        for model in ("bias-scale", "exponential")
+    }
+
+
+MODELS = ["bias-scale", "exponential"]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_fixed_point_follows_float64_with_gps_and_through_the_outage(paper: dict[str, LoopRun], model: str) -> None:
+    run = paper[model]
+    c = run.columns
+    dpos = np.hypot(c["north_m"] - c["float_north_m"], c["east_m"] - c["float_east_m"])
+    dv = np.abs(c["speed_mps"] - c["float_speed_mps"])
+    dcrs = np.abs(wrap_deg(c["course_deg"] - c["float_course_deg"]))
+    gps = c["t_s"] < OUTAGE_START_S
+    assert dpos[gps].max() < 0.1, dpos[gps].max()
+    assert dv[gps].max() < 0.01, dv[gps].max()
+    assert dcrs[gps].max() < 0.1, dcrs[gps].max()
+    own_error, _, _ = run.outage_amplitudes()
+    assert dpos.max() < max(1.0, 0.1 * own_error), (dpos.max(), own_error)
+    # the summary's figure is the same comparison, every step of the run
+    assert run.ekf["fixed_vs_float"]["max_position_diff_m"] == pytest.approx(dpos.max(), abs=2e-3)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_no_saturation_and_no_rejection_in_the_nominal_run(paper: dict[str, LoopRun], model: str) -> None:
+    ekf = paper[model].ekf
+    assert ekf["saturations"] == 0
+    assert ekf["gate_rejections"] == 0
+    # every fix with its epoch before the outage was fused (the first one initialised)
+    assert 280 <= ekf["fixes_fused"] <= 290, ekf["fixes_fused"]
+    assert ekf["outage"]["start_s"] == OUTAGE_START_S
+
+
+def true_scale_parameters(run: LoopRun, t_s: float) -> dict[str, float]:
+    """The filter's a2 and g2 (a = a1 + a2·â, ψ = g1 + g2·ψ̂) for stadium_paper's sensors.
+
+    The firmware converts with nominal constants: â = code → volts / (3.3 V/5 per g), so a
+    part with supply Vdd and scale error s reads â = (Vdd/3.3)(1 + s)·a and a2 = 1/that.
+    The gyro reads (S/12.5 mV)(1 + s)·ω plus its g-sensitivity: on a bend the lateral
+    specific force v·ω adds gs·v·ω/g °/s, a scale error of gs·v·π/(180·g) that the filter
+    cannot tell from its own; the speed is the turn-weighted speed of the GPS phase
+    (ω² weights: what a bend teaches the filter about g2 grows with ψ̂²).
+    """
+    s = load_scenario("stadium_paper")
+    acc, gyr = s.sensors.accelerometer, s.sensors.gyro
+    assert s.vehicle.temperature_c == acc.reference_c == gyr.reference_c  # no tempco terms
+    a2 = (sensors_mod.ACCEL_NOMINAL_VDD_V / acc.vdd_v) / (1.0 + acc.scale_error_ppm[0] * 1e-6)
+    c = run.columns
+    m = c["t_s"] <= t_s
+    t = c["t_s"][m]
+    course = np.unwrap(np.radians(c["true_course_deg"][m]))
+    rate = np.gradient(course, t)
+    v = c["true_speed_mps"][m]
+    v_turn = float(np.sum(v * rate**2) / np.sum(rate**2))
+    gain = (gyr.sensitivity_mv_per_dps * 1e-3 / sensors_mod.GYRO_NOMINAL_SENSITIVITY_V_PER_DPS) * (
+        1.0 + gyr.scale_error_ppm * 1e-6
+    )
+    g2 = 1.0 / (gain + gyr.g_sensitivity_dps_per_g * v_turn * math.pi / (180.0 * G0))
+    return {"accel": a2, "gyro": g2}
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_scale_parameters_within_3_sigma_of_the_truth_by_300_s(paper: dict[str, LoopRun], model: str) -> None:
+    run = paper[model]
+    names = {"bias-scale": ("a2", "g2"), "exponential": ("a4", "g4")}[model]
+    i = run.at(OUTAGE_START_S - 0.05)
+    truth = true_scale_parameters(run, OUTAGE_START_S)
+    for name, which in zip(names, ("accel", "gyro")):
+        j = run.param_names.index(name)
+        est, sigma = run.params[i, j], run.param_sigmas[i, j]
+        z = (est - truth[which]) / sigma
+        assert abs(z) < 3.0, (name, est, truth[which], sigma)
+        # and learnt: the speed changes and the bends shrank the prior σ (5 %, 3 %) a lot
+        assert sigma < 0.25 * run.param_sigmas[0, j], (name, sigma, run.param_sigmas[0, j])
+
+
+def test_exponential_model_drifts_less_over_the_outage_on_the_default_seed(paper: dict[str, LoopRun]) -> None:
+    bs, ex = paper["bias-scale"], paper["exponential"]
+    bs_max, bs_n, bs_e = bs.outage_amplitudes()
+    ex_max, ex_n, ex_e = ex.outage_amplitudes()
+    assert bs.ekf["outage"]["max_position_error_m"] == pytest.approx(bs_max, abs=1e-3)
+    assert ex.ekf["outage"]["max_position_error_m"] == pytest.approx(ex_max, abs=1e-3)
+    assert ex_max < bs_max, (ex_max, bs_max)
+    # the warm-up matters: 300 s of dead reckoning costs the bias/scale model metres
+    assert bs_max > 5.0
+    print(f"\noutage 300..600 s, max error (north, east amplitude): bias-scale {bs_max:.1f} m "
+          f"({bs_n:.1f}, {bs_e:.1f}), exponential {ex_max:.1f} m ({ex_n:.1f}, {ex_e:.1f})")
+
+
+# --------------------------------------------------------------------------- matched truth
+
+#: The sensors' per-sample noise: white noise of density n through the output's first-order
+#: low-pass, averaged over one AD7739 conversion (about 1 ms), HARDWARE.md figures.
+ACCEL_SAMPLE_SIGMA_MPS2 = sensors_mod.window_mean_noise_std(50e-6, 50.0, 1e-3) * G0
+GYRO_SAMPLE_SIGMA_DPS = sensors_mod.window_mean_noise_std(0.05, 40.0, 1e-3)
+
+#: stadium_paper with only the error terms the bias/scale filter models (constant biases,
+#: scale errors, white noise) and Q and R matched to them: white GPS noise only (the
+#: Gauss-Markov part off), R = its σ, Q from the per-sample σ, no warm-up, no
+#: g-sensitivity, and tiny random walks (the truth's parameters are constant).
+MATCHED = [
+    "gps.gauss_markov_sigma_m=0", "gps.position_noise_m=0.5", "gps.speed_noise_mps=0.05",
+    "gps.course_noise_deg=0.5",
+    "sensors.accelerometer.warmup_c1_mg=0", "sensors.gyro.warmup_c1_dps=0",
+    "sensors.gyro.g_sensitivity_dps_per_g=0",
+    "ekf.model=bias-scale", "ekf.measurement_outages=[]",
+    "ekf.sigma_pos_m=0.5", "ekf.sigma_speed_mps=0.05", "ekf.sigma_course_deg=0.5",
+    f"ekf.sigma_accel_mps2={ACCEL_SAMPLE_SIGMA_MPS2:.6g}", f"ekf.sigma_gyro_dps={GYRO_SAMPLE_SIGMA_DPS:.6g}",
+    "ekf.sigma_accel_bias_mps2=1e-6", "ekf.sigma_gyro_bias_dps=1e-5", "ekf.sigma_scale=1e-7",
+]
+
+
+@pytest.fixture(scope="module")
+def delay_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[bool, LoopRun]:
+    """The matched configuration for 200 s at the receiver's default latency, fixes fused
+    at their PPS epoch (True) or applied when they arrive (False)."""
+    return {
+        on: loop_run("stadium_paper", [*MATCHED, "run.duration_s=200", f"ekf.delay_compensation={str(on).lower()}"],
+                     tmp_path_factory.mktemp(f"delay-{on}"))
+        for on in (True, False)
+    }
+
+
+def test_fixes_arrive_hundreds_of_ms_after_their_epoch() -> None:
+    """The default receiver (50..150 ms output latency, GGA+RMC+VTG+ZDA at 9600 baud)."""
+    bench = Bench(load_scenario("stadium_paper", ["run.duration_s=20", "ekf.enabled=false"]))
+    lags: list[float] = []
+    bench.nav.on_fix.append(lambda f: lags.append((f.arrival_ps - f.epoch_ps) / PS_PER_S))
+    bench.start()
+    bench.run()
+    assert len(lags) == 20
+    assert 0.15 < min(lags) and max(lags) < 0.35, (min(lags), max(lags))
+
+
+def test_delay_compensation_brings_the_nis_to_one_and_the_error_down(delay_runs: dict[bool, LoopRun]) -> None:
+    on, off = delay_runs[True], delay_runs[False]
+    nis_on, nis_off = mean_scalar_nis(on.ekf), mean_scalar_nis(off.ekf)
+    assert 0.8 <= nis_on <= 1.25, on.ekf["mean_nis"]
+    assert nis_off > 3.0, off.ekf["mean_nis"]
+    assert on.ekf["position_error_m"]["rms"] < off.ekf["position_error_m"]["rms"]
+    print(f"\nmean scalar NIS: {nis_on:.2f} fused at the epoch, {nis_off:.2f} on arrival "
+          f"(per component {on.ekf['mean_nis']} / {off.ekf['mean_nis']}); position rms "
+          f"{on.ekf['position_error_m']['rms']:.2f} m vs {off.ekf['position_error_m']['rms']:.2f} m")
+
+
+# --------------------------------------------------------------------------- slow studies
+
+
+def _start_delay(seed: int) -> float:
+    """Each seed's start instant: 10 s + a golden-ratio fraction of a second.
+
+    The trajectory is deterministic and the sets sit on the PPS grid, so with one start
+    instant every run would sample each bend entry and exit at the same 10 Hz phase (a
+    course error of up to ±ψΔt/2 each, the same in every run) and the 20 runs would not be
+    independent repetitions of the drive. The scenario's own (seed 10, 10.562 s) is one
+    of the 20.
+    """
+    return round(10.0 + ((seed - 1) * 0.6180339887) % 1.0, 3)
+
+
+def _outage_run(args: tuple[int, str, str]) -> tuple[int, str, float, float, float, float]:
+    seed, model, out = args
+    run = loop_run("stadium_paper", [f"ekf.model={model}", f"vehicle.start_delay_s={_start_delay(seed)}"],
+                   Path(out), seed=seed)
+    worst, north, east = run.outage_amplitudes()
+    c = run.columns
+    return seed, model, worst, north, east, float(c["speed_mps"][-1] - c["true_speed_mps"][-1])
+
+
+@pytest.mark.slow
+def test_exponential_model_beats_bias_scale_over_the_outage_in_20_seeds(tmp_path: Path) -> None:
+    jobs = [(seed, model, str(tmp_path / f"{model}-{seed}")) for seed in range(1, 21) for model in MODELS]
+    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+        results = list(pool.map(_outage_run, jobs))
+    worst = {(seed, model): (w, n, e, dv) for seed, model, w, n, e, dv in results}
+    ratios = np.array([worst[(s, "exponential")][0] / worst[(s, "bias-scale")][0] for s in range(1, 21)])
+    wins = int(np.sum(ratios < 1.0))
+    table = {model: np.array([worst[(s, model)] for s in range(1, 21)]) for model in MODELS}
+    for model, w in table.items():
+        print(f"\n{model}: max error {w[:, 0].mean():.1f} m mean ({w[:, 0].min():.1f}..{w[:, 0].max():.1f}), "
+              f"north amplitude {w[:, 1].mean():.1f} m, east {w[:, 2].mean():.1f} m, "
+              f"speed error at 600 s {w[:, 3].mean():+.2f} +- {w[:, 3].std():.2f} m/s")
+    print(f"exponential better in {wins}/20, mean ratio {ratios.mean():.3f}")
+    assert wins >= 16, ratios
+    assert ratios.mean() <= 0.7, ratios
+    # the mechanism: the accelerometer's warm-up (1 mg, T = 300 s) goes on drifting in the
+    # outage; the bias/scale model's speed runs away with it, the exponential model's not
+    assert np.mean(np.abs(table["exponential"][:, 3])) < 0.5 * np.mean(np.abs(table["bias-scale"][:, 3]))
+
+
+def _nees_run(seed: int) -> np.ndarray:
+    """Position NEES at every fix epoch of one matched-truth run (full bench, 300 s)."""
+    bench = Bench(load_scenario("stadium_paper", [*MATCHED, "run.duration_s=300"], seed=seed))
+    assert bench.filter is not None
+    out: list[tuple[float, float]] = []
+
+    def on_step(rec, fixed, ref) -> None:  # noqa: ANN001
+        t = rec.assigned_ps[0] / PS_PER_S
+        if abs(t - round(t)) > 0.05:
+            return
+        truth = bench.trajectory.state_at(t)
+        e = np.array([fixed.north_m - truth.north_m, fixed.east_m - truth.east_m])
+        out.append((round(t), float(e @ np.linalg.solve(fixed.covariance[:2, :2], e))))
+
+    bench.filter.on_step.append(on_step)
+    bench.start()
+    bench.run()
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_full_loop_position_nees_in_the_95_percent_band() -> None:
+    """20 seeded matched-truth runs: the run-averaged position NEES (χ²(40)/20) lies in its
+    95 % band [1.22, 2.97] in at least 90 % of the epochs (from 30 s, after the start)."""
+    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+        runs = list(pool.map(_nees_run, range(1, 21)))
+    epochs = sorted(set.intersection(*(set(r[:, 0].astype(int)) for r in runs)))
+    epochs = [t for t in epochs if t >= 30]
+    table = np.array([[dict(zip(r[:, 0].astype(int), r[:, 1]))[t] for t in epochs] for r in runs])
+    mean = table.mean(axis=0)
+    inside = np.mean((mean >= 1.22) & (mean <= 2.97))
+    print(f"\nposition NEES: run-averaged mean {mean.mean():.2f}, inside the band {100 * inside:.1f} % "
+          f"of {len(epochs)} epochs")
+    assert inside >= 0.9, (inside, mean.mean())
+
+
+# --------------------------------------------------------------------------- bundled scenarios
+
+
+@pytest.mark.parametrize("name", ["stadium_paper", "urban_tunnel", "cold_start"])
+def test_bundled_ekf_scenarios_validate_and_say_what_they_show(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from emulator.cli import main
+    from emulator.scenario import list_bundled
+
+    path = Path(__file__).resolve().parent.parent / "scenarios" / f"{name}.toml"
+    assert main(["validate", str(path)]) == 0
+    assert capsys.readouterr().out == ""
+    assert dict(list_bundled())[name]
+    assert "What it shows" in path.read_text(encoding="utf-8").split("\n\n")[0]
+
+
+def _bundled_run(args: tuple[str, str]) -> dict:
+    name, out = args
+    return run_scenario(name, [], out_dir=out).summary["ekf"]
+
+
+@pytest.mark.slow
+def test_urban_tunnel_and_cold_start_run_clean(tmp_path: Path) -> None:
+    """The other two EKF scenarios as bundled: no saturation, no gate rejection, innovations
+    of the modelled size, every tunnel an outage entry with a bounded error."""
+    with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
+        urban, cold = pool.map(_bundled_run, [("urban_tunnel", str(tmp_path / "u")), ("cold_start", str(tmp_path / "c"))])
+    for ekf in (urban, cold):
+        assert ekf["saturations"] == 0 and ekf["gate_rejections"] == 0
+        assert 0.7 < ekf["mean_nis"]["v"] < 1.4 and 0.7 < ekf["mean_nis"]["theta"] < 1.4, ekf["mean_nis"]
+    assert [(o["start_s"], o["end_s"]) for o in urban["outages"]] == [(60.0, 100.0), (200.0, 240.0), (440.0, 500.0)]
+    assert all(2.0 < o["max_position_error_m"] < 30.0 for o in urban["outages"]), urban["outages"]
+    assert cold["position_error_m"]["max"] < 5.0

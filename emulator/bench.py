@@ -162,10 +162,11 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
             gyro_kwargs[name] = value
     gyro = sensors_mod.ADXRS150(**gyro_kwargs)
     mis = s.vehicle.misalignment_deg
+    roll, pitch, yaw = (tuple(mis) + (0.0, 0.0, 0.0))[:3]  # the schema's order: roll, pitch, yaw
     install = veh.BoardInstallation(
-        yaw_misalignment_rad=math.radians(mis[0]) if len(mis) > 0 else 0.0,
-        pitch_misalignment_rad=math.radians(mis[1]) if len(mis) > 1 else 0.0,
-        roll_misalignment_rad=math.radians(mis[2]) if len(mis) > 2 else 0.0,
+        yaw_misalignment_rad=math.radians(yaw),
+        pitch_misalignment_rad=math.radians(pitch),
+        roll_misalignment_rad=math.radians(roll),
         temperature=board_temperature(s),
     )
     return sensors_mod.InertialFrontEnd(trajectory, rng, accelerometer=accel, gyro=gyro, installation=install)

@@ -958,7 +958,7 @@ class Vehicle:
     radius_m: float = key(36.5, Float(gt=0, le=1e5), "m", "Stadium: radius of the two half circles.")
     direction: str = key("counter-clockwise", Choice(("clockwise", "counter-clockwise")), "", "Stadium: direction of travel (athletics tracks are run counter-clockwise) [P].")
     speeds_mps: tuple[float, ...] = key(
-        (5.0,), FloatList(Float(ge=0, le=100), min_len=1), "m/s", "Stadium: cruising speed of each lap; the last holds for the rest [P]."
+        (5.0,), FloatList(Float(ge=0, le=100), min_len=1), "m/s", "Stadium: the cruising speeds, each held for 20 s in turn (jerk-limited changes between them), cycling [P]."
     )
     accel_mps2: float = key(1.0, Float(gt=0, le=20), "m/s^2", "Stadium: acceleration used for speed changes [P].")
     start_delay_s: float = key(10.0, Float(ge=0, le=604800), "s", "Time standing still before driving off (static alignment) [P].")

@@ -431,6 +431,13 @@ class Wire:
                 if self.receiver is not None:
                     self.receiver.on_frame(prev)
 
+    def plain(self) -> bool:
+        """No fault, monitor, listener or forced level: :meth:`carry` only queues and notifies."""
+        return not (
+            (self._rng is not None and (self.drop_rate or self.bit_error_rate or self.bursts or self.windows))
+            or self.monitors or self.overrides or self.listeners
+        )
+
     def carry(self, frame: Frame) -> None:
         """Put a transmitted frame on the line (called at the moment it is committed)."""
         self.frames_sent += 1
@@ -673,10 +680,39 @@ class UartTransmitter:
         time_of_phase = baud.crystal.time_of_phase
         tpf = self._ticks_per_frame
         levels = self._levels
-        carry = self.wire.carry
+        wire = self.wire
+        carry = wire.carry
         n0 = self._next_free_tick
         start = self.last_end_ps
         last = n - 1
+        if wire.plain():
+            # a wire without faults, monitors, listeners or forced levels: carry() reduced
+            # to what it does then (the same effects, in the same order)
+            frames = wire.frames
+            rx = wire.receiver
+            batching = rx is not None and rx.batch_sink is not None
+            for i in range(1, n):
+                b = data[i]
+                end_tick = n0 + tpf
+                end = time_of_phase(-((-(-((-end_tick * num) // den)) * pn) // pd))
+                lv = levels[b]
+                frame = Frame(baud, n0, lv, b, start, end)
+                if i != last:
+                    frame.burst_end = False
+                frame.clean_before = not (wire._last_end == start and wire._last_level == 0)
+                wire._last_end = end
+                wire._last_level = lv[-1]
+                frames.append(frame)
+                n0, start = end_tick, end
+                if rx is not None and (i == last or not batching):
+                    self._next_free_tick = end_tick
+                    self.last_end_ps = end
+                    rx.on_frame(frame)
+            wire.frames_sent += n - 1
+            self.bytes_sent += n - 1
+            self._next_free_tick = n0
+            self.last_end_ps = start
+            return start
         for i in range(1, n):
             b = data[i]
             end_tick = n0 + tpf
@@ -863,10 +899,13 @@ class UartReceiver:
         items: list[tuple] = []
         prev: Frame | None = None
         prev_stop = -1
+        prev_clean = True
+        one_stop = self.fmt.stop_bits == 1
         for fr in frames:
             e0 = fr.start_ps
+            lv = fr.levels
             if prev is not None:
-                if e0 != prev.end_ps or fr.levels[0] != 0 or not all(prev.levels[fs:]) or e0 <= prev_stop:
+                if e0 != prev.end_ps or lv[0] != 0 or not prev_clean or e0 <= prev_stop:
                     break
             d = ((P + R * (e0 - T)) * pd // pn) * den // num + 1
             stop_tick = d + offset
@@ -884,9 +923,10 @@ class UartReceiver:
                 break
             if (e_fs + bit_tx) - stop_time <= w:
                 break
-            value, flags = decode(fr.levels)
-            items.append((stop_time, stop_tick, value, flags, d, fr if all(fr.levels[fs:]) else None))
-            prev, prev_stop = fr, stop_time
+            value, flags = decode(lv)
+            clean = (lv[fs] == 1) if one_stop else all(lv[fs:])
+            items.append((stop_time, stop_tick, value, flags, d, fr if clean else None))
+            prev, prev_stop, prev_clean = fr, stop_time, clean
         return items
 
     def _fast_decode(self, fr: Frame) -> tuple | None:

@@ -172,6 +172,21 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
     return sensors_mod.InertialFrontEnd(trajectory, rng, accelerometer=accel, gyro=gyro, installation=install)
 
 
+def gps_config(s: Scenario) -> GpsConfig:
+    """The receiver's configuration from the scenario's [gps] table."""
+    g = s.gps
+    return GpsConfig(
+        start_utc=g.start_utc, latency_min_ms=g.latency_min_ms, latency_max_ms=g.latency_max_ms,
+        sentences=tuple(g.sentences), talker=g.talker, pps_width_ms=g.pps_width_ms,
+        pps_jitter_ns=g.pps_jitter_ns, position_noise_m=g.position_noise_m,
+        gauss_markov_sigma_m=g.gauss_markov_sigma_m, gauss_markov_tau_s=g.gauss_markov_tau_s,
+        speed_noise_mps=g.speed_noise_mps, course_noise_deg=g.course_noise_deg,
+        min_speed_for_course_mps=g.min_speed_for_course_mps, static_hold=g.static_hold,
+        velocity_lag_s=g.velocity_lag_s, outages=tuple(tuple(o) for o in g.outages),
+        pps_during_outage=g.pps_during_outage, satellites=g.satellites, hdop=g.hdop,
+    )
+
+
 def ekf_config(s: Scenario) -> EkfConfig:
     """The filter's build-time configuration from the scenario's [ekf] table.
 
@@ -424,19 +439,8 @@ class Bench:
         self.nav_gps_rx = UartReceiver(k, nav_gps_baud, nmea_fmt, self.gps_wire, self.nav_gps_uart.receive, "nav.uart0.rx")
         self.nav_gps_rx.batch_sink = self.nav_gps_uart.receive_batch
         self.pps = DigitalLine("pps")
-        g = s.gps
         self.gps = GpsReceiver(
-            k, self.trajectory, self.origin,
-            GpsConfig(
-                start_utc=g.start_utc, latency_min_ms=g.latency_min_ms, latency_max_ms=g.latency_max_ms,
-                sentences=tuple(g.sentences), talker=g.talker, pps_width_ms=g.pps_width_ms,
-                pps_jitter_ns=g.pps_jitter_ns, position_noise_m=g.position_noise_m,
-                gauss_markov_sigma_m=g.gauss_markov_sigma_m, gauss_markov_tau_s=g.gauss_markov_tau_s,
-                speed_noise_mps=g.speed_noise_mps, course_noise_deg=g.course_noise_deg,
-                min_speed_for_course_mps=g.min_speed_for_course_mps, static_hold=g.static_hold,
-                velocity_lag_s=g.velocity_lag_s, outages=tuple(tuple(o) for o in g.outages),
-                pps_during_outage=g.pps_during_outage, satellites=g.satellites, hdop=g.hdop,
-            ),
+            k, self.trajectory, self.origin, gps_config(s),
             streams.stream("gps"), self.gps_tx, self.pps,
         )
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import BinaryIO
 
-from emulator.bench import GPS_UART_HZ, make_trajectory
-from emulator.hw.gps import GpsConfig, GpsReceiver
+from emulator.bench import GPS_UART_HZ, gps_config, make_trajectory
+from emulator.hw.gps import GpsReceiver
 from emulator.hw.lines import DigitalLine
 from emulator.hw.uart import BaudGenerator, FrameFormat, UartTransmitter, Wire
 from emulator.hw.vehicle import GeodeticOrigin
@@ -20,20 +20,6 @@ from emulator.sim.rng import RandomStreams
 from emulator.sim.time import PS_PER_S, seconds
 
 from fractions import Fraction
-
-
-def gps_config(s: Scenario) -> GpsConfig:
-    g = s.gps
-    return GpsConfig(
-        start_utc=g.start_utc, latency_min_ms=g.latency_min_ms, latency_max_ms=g.latency_max_ms,
-        sentences=tuple(g.sentences), talker=g.talker, pps_width_ms=g.pps_width_ms,
-        pps_jitter_ns=g.pps_jitter_ns, position_noise_m=g.position_noise_m,
-        gauss_markov_sigma_m=g.gauss_markov_sigma_m, gauss_markov_tau_s=g.gauss_markov_tau_s,
-        speed_noise_mps=g.speed_noise_mps, course_noise_deg=g.course_noise_deg,
-        min_speed_for_course_mps=g.min_speed_for_course_mps, static_hold=g.static_hold,
-        velocity_lag_s=g.velocity_lag_s, outages=tuple(tuple(o) for o in g.outages),
-        pps_during_outage=g.pps_during_outage, satellites=g.satellites, hdop=g.hdop,
-    )
 
 
 def write_nmea_log(s: Scenario, out: BinaryIO) -> int:

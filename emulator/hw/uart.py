@@ -77,6 +77,14 @@ class FrameFormat:
     def bits_per_frame(self) -> int:
         return 1 + self.data_bits + (self.parity != "none") + self.stop_bits
 
+    def level_table(self) -> tuple[tuple[int, ...], ...]:
+        """``levels(b)`` for every byte, one shared table per format: a receiver of the same
+        format recognises an uncorrupted character by identity with its table entry."""
+        table = _LEVEL_TABLES.get(self)
+        if table is None:
+            table = _LEVEL_TABLES[self] = tuple(self.levels(b) for b in range(256))
+        return table
+
     def levels(self, byte: int) -> tuple[int, ...]:
         """Line levels of the frame's bits, start bit first (0 = space, 1 = mark)."""
         bits = [(byte >> i) & 1 for i in range(self.data_bits)]
@@ -86,6 +94,9 @@ class FrameFormat:
             out.append((ones & 1) if self.parity == "even" else (ones & 1) ^ 1)
         out.extend([1] * self.stop_bits)
         return tuple(out)
+
+
+_LEVEL_TABLES: dict[FrameFormat, tuple[tuple[int, ...], ...]] = {}
 
 
 class BaudGenerator:
@@ -619,7 +630,7 @@ class UartTransmitter:
         self.wire = wire
         self.name = name
         self._ticks_per_frame = TICKS_PER_BIT * fmt.bits_per_frame
-        self._levels = [fmt.levels(b) for b in range(256)]
+        self._levels = fmt.level_table()
         self._burst = False
         self._burst_last = True
         self._next_free_tick = 0  # first tick at which a new frame may start
@@ -896,6 +907,7 @@ class UartReceiver:
         a9 = 9 * p_rx
         a9s = (TICKS_PER_BIT * (fs - 1) + 9) * p_rx
         decode = self._decode
+        table = self.fmt.level_table()
         items: list[tuple] = []
         prev: Frame | None = None
         prev_stop = -1
@@ -923,8 +935,13 @@ class UartReceiver:
                 break
             if (e_fs + bit_tx) - stop_time <= w:
                 break
-            value, flags = decode(lv)
-            clean = (lv[fs] == 1) if one_stop else all(lv[fs:])
+            b = fr.byte
+            if lv is table[b]:
+                # the character as sent, in this receiver's format: its byte, no error
+                value, flags, clean = b, 0, True
+            else:
+                value, flags = decode(lv)
+                clean = (lv[fs] == 1) if one_stop else all(lv[fs:])
             items.append((stop_time, stop_tick, value, flags, d, fr if clean else None))
             prev, prev_stop, prev_clean = fr, stop_time, clean
         return items

@@ -220,7 +220,8 @@ class InertialFirmware:
             self._flags_next |= FrameFlags.MID_CYCLE_START
         self.kernel.schedule(max(start, self.kernel.now), self._begin_cycle, start)
 
-    def _begin_cycle(self, t_start_ps: int) -> None:
+    def _new_cycle(self, t_start_ps: int) -> None:
+        """A start handled at t: the next cycle's grid is anchored there."""
         if self._next_event is not None:
             Kernel.cancel(self._next_event)
             self._next_event = None
@@ -231,6 +232,9 @@ class InertialFirmware:
         self._anchor_ps = t_start_ps
         self._set_in_cycle = 0
         self._grid_index = 0
+
+    def _begin_cycle(self, t_start_ps: int) -> None:
+        self._new_cycle(t_start_ps)
         self._begin_set(t_start_ps)
 
     # ------------------------------------------------------------------ sets
@@ -359,16 +363,7 @@ class InertialFirmware:
 
     def _begin_cycle_late(self, t_start_ps: int, t_now_ps: int) -> None:
         """Rule 'finish': the new cycle's grid is the start's; set 0 begins now (late)."""
-        if self._next_event is not None:
-            Kernel.cancel(self._next_event)
-            self._next_event = None
-        self.started = True
-        self._free_running = False
-        self.cycle = (self.cycle + 1) & 0xFFFF
-        self._anchor_cycle = self.cpu.edge_at_or_after(t_start_ps)
-        self._anchor_ps = t_start_ps
-        self._set_in_cycle = 0
-        self._grid_index = 0
+        self._new_cycle(t_start_ps)
         self.kernel.schedule(max(t_now_ps, self.kernel.now), self._begin_set, max(t_now_ps, self.kernel.now))
 
     def _after_set(self) -> None:
@@ -394,12 +389,8 @@ class InertialFirmware:
         if not self.running:
             return
         self.free_run_entries += 1
+        self._new_cycle(self.kernel.now)
         self._free_running = True
-        self.cycle = (self.cycle + 1) & 0xFFFF
-        self._anchor_cycle = self.cpu.edge_at_or_after(self.kernel.now)
-        self._anchor_ps = self.kernel.now
-        self._set_in_cycle = 0
-        self._grid_index = 0
         start, _ = self.cpu.interrupt(self.kernel.now, 0, "timer")
         self._begin_set(start)
 

@@ -22,7 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from fractions import Fraction
 
-from emulator.hw.uart import BI, FE, PE, BaudGenerator, FrameFormat
+from emulator.hw.uart import BI, FE, PE, BaudGenerator, FrameFormat, tally_line_errors
 from emulator.sim.kernel import Kernel
 
 DR = 0x01  # data ready
@@ -61,12 +61,8 @@ class Uart16550:
     # sink of the sampling receiver
     def receive(self, t_ps: int, byte: int, flags: int) -> None:
         self.bytes_in += 1
-        if flags & FE:
-            self.framing_errors += 1
-        if flags & PE:
-            self.parity_errors += 1
-        if flags & BI:
-            self.breaks += 1
+        if flags:
+            tally_line_errors(self, flags)
         if len(self.fifo) >= self.FIFO_DEPTH:
             self.overruns += 1
             self.LSR |= OE
@@ -95,12 +91,7 @@ class Uart16550:
         self.rda_interrupts += len(items)
         for _, _, flags in items:
             if flags:
-                if flags & FE:
-                    self.framing_errors += 1
-                if flags & PE:
-                    self.parity_errors += 1
-                if flags & BI:
-                    self.breaks += 1
+                tally_line_errors(self, flags)
         self.on_batch(items)
 
     def _character_timeout(self) -> None:

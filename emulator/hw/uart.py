@@ -99,6 +99,16 @@ class FrameFormat:
 _LEVEL_TABLES: dict[FrameFormat, tuple[tuple[int, ...], ...]] = {}
 
 
+def tally_line_errors(counts: object, flags: int) -> None:
+    """Add one character's error flags to ``counts``' framing_errors, parity_errors, breaks."""
+    if flags & FE:
+        counts.framing_errors += 1  # type: ignore[attr-defined]
+    if flags & PE:
+        counts.parity_errors += 1  # type: ignore[attr-defined]
+    if flags & BI:
+        counts.breaks += 1  # type: ignore[attr-defined]
+
+
 class BaudGenerator:
     """16x bit-rate ticks of one UART on one clock: tick n at clock edge ceil(n * cycles_per_tick)."""
 
@@ -1028,12 +1038,8 @@ class UartReceiver:
         self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
         if self.enabled:
             self.bytes_received += 1
-            if flags & FE:
-                self.framing_errors += 1
-            if flags & PE:
-                self.parity_errors += 1
-            if flags & BI:
-                self.breaks += 1
+            if flags:
+                tally_line_errors(self, flags)
             self.sink(self.kernel.now, value, flags)
         self._arm()
 
@@ -1051,12 +1057,7 @@ class UartReceiver:
             out = []
             for t, _stop, value, flags, _d, _clean in items:
                 if flags:
-                    if flags & FE:
-                        self.framing_errors += 1
-                    if flags & PE:
-                        self.parity_errors += 1
-                    if flags & BI:
-                        self.breaks += 1
+                    tally_line_errors(self, flags)
                 out.append((t, value, flags))
             assert self.batch_sink is not None
             self.batch_sink(out)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from emulator.sim import time as simtime
 from emulator.sim.clock import CrystalCut, QuartzClock, TemperatureProfile
-from emulator.sim.errors import InexactTimeError, SchedulingError
+from emulator.sim.errors import ClockRangeError, InexactTimeError, SchedulingError
 from emulator.sim.kernel import Kernel
 from emulator.sim.rng import RandomStreams
 
@@ -164,6 +164,43 @@ def test_cycle_count_is_the_integral_of_the_frequency_model(ppm, profile, cut_er
         total += 11_059_200 * (1 + rel) * Fraction(b - a, 10**12)
         k += 1
     assert abs(count - total) <= 1
+
+
+@settings(max_examples=30)
+@given(
+    ppm=st.floats(min_value=-500, max_value=500),
+    profile=profiles,
+    seed=st.integers(0, 1000),
+    forget_s=st.floats(min_value=0, max_value=40_000),
+    later_s=st.lists(st.floats(min_value=0, max_value=40_000), min_size=1, max_size=8),
+)
+def test_a_clock_that_forgets_old_segments_converts_later_times_exactly_the_same(ppm, profile, seed, forget_s, later_s):
+    """forget_before() drops history only: later conversions match a clock that kept it all,
+    and times in the dropped segments raise rather than come out wrong."""
+    kept = make_clock(ppm, profile, 0.05, seed)
+    forgetful = make_clock(ppm, profile, 0.05, seed)
+    t_forget = simtime.seconds(forget_s, "floor")
+    for clk in (kept, forgetful):
+        clk.cycles_at(t_forget + simtime.seconds(120))  # the same segments exist in both
+    forgetful.forget_before(t_forget)
+    start = forgetful.forgotten_before_ps
+    assert start <= t_forget < start + forgetful.segment_ps
+    for dt_s in later_s:
+        t = start + simtime.seconds(dt_s, "floor")
+        n = kept.cycles_at(t)
+        assert forgetful.cycles_at(t) == n
+        assert forgetful.time_of_cycle(n + 1) == kept.time_of_cycle(n + 1)
+        assert forgetful.phase_at(t) == kept.phase_at(t)
+        assert forgetful.relative_error_at(t) == kept.relative_error_at(t)
+    if start > 0:
+        with pytest.raises(ClockRangeError, match="forgotten"):
+            forgetful.cycles_at(start - 1)
+        with pytest.raises(ClockRangeError, match="forgotten"):
+            forgetful.time_of_cycle(kept.cycles_at(start - 1))
+        with pytest.raises(ClockRangeError, match="forgotten"):
+            forgetful.relative_error_at(start - 1)
+    # after forgetting, conversions back into the kept part bisect correctly
+    assert forgetful.time_of_cycle(kept.cycles_at(start) + 1) == kept.time_of_cycle(kept.cycles_at(start) + 1)
 
 
 def test_offset_and_temperature_change_the_rate_as_modelled():

@@ -84,9 +84,13 @@ class TemperatureProfile:
         self._t = np.array([p[0] for p in pts])
         self._c = np.array([p[1] for p in pts])
         self.points = pts
+        # a constant (one point): what np.interp gives for any time
+        self._constant: float | None = pts[0][1] if len(pts) == 1 else None
 
     def at(self, t_s: float) -> float:
         """Temperature in degrees Celsius at ``t_s`` seconds."""
+        if self._constant is not None and t_s == t_s:  # (a NaN time goes to np.interp)
+            return self._constant
         return float(np.interp(t_s, self._t, self._c))
 
     @property
@@ -166,7 +170,10 @@ class QuartzClock:
         self._rate: list[int] = []  # phase units per ps, per segment
         self._phase: list[int] = [int(Fraction(initial_phase) * self.unit)]  # phase at segment starts
         self._steps: list[tuple[int, float]] = []  # (first segment, relative step) from add_step
-        # fast-path cache: the segment of the last query
+        # the lists hold segments _base, _base + 1, ...: forget_before() drops old ones, so
+        # a day-long run keeps a bounded history (list index i is segment _base + i)
+        self._base = 0
+        # fast-path cache: the list index of the last query's segment
         self._k = 0
 
     # ---- the frequency model
@@ -188,7 +195,33 @@ class QuartzClock:
     @property
     def generated_until_ps(self) -> int:
         """End of the segments generated so far: a step may begin at this time or later."""
-        return len(self._rate) * self.segment_ps
+        return (self._base + len(self._rate)) * self.segment_ps
+
+    @property
+    def forgotten_before_ps(self) -> int:
+        """Start of the oldest segment still held; earlier times raise :class:`ClockRangeError`."""
+        return self._base * self.segment_ps
+
+    def forget_before(self, t_ps: int) -> None:
+        """Drop the segments that end at or before ``t_ps`` (long runs: memory stays flat).
+
+        Conversions of times (and phases) in dropped segments raise
+        :class:`ClockRangeError` afterwards; everything later is unchanged, exactly.
+        """
+        n = min(t_ps // self.segment_ps - self._base, len(self._rate))
+        if n <= 0:
+            return
+        del self._rate[:n]
+        del self._rel_error[:n]
+        del self._phase[:n]
+        self._base += n
+        self._k = max(0, self._k - n)
+
+    def _forgotten(self, what: str) -> ClockRangeError:
+        return ClockRangeError(
+            f"clock {self.name}: {what} lies before {self.forgotten_before_ps} ps, which this clock has "
+            f"forgotten (forget_before)"
+        )
 
     def add_step(self, t_ps: int, ppm: float) -> int:
         """Add ``ppm`` to the frequency offset from the first segment boundary at or after ``t_ps``.
@@ -206,7 +239,7 @@ class QuartzClock:
         if t_ps < 0:
             raise ClockRangeError(f"clock {self.name}: step at a time before 0 ({t_ps} ps)")
         k0 = -(-t_ps // self.segment_ps)
-        if k0 < len(self._rate):
+        if k0 < self._base + len(self._rate):
             raise ClockRangeError(
                 f"clock {self.name}: a step at {t_ps} ps would begin at {k0 * self.segment_ps} ps, inside the "
                 f"segments already generated (up to {self.generated_until_ps} ps); add steps before the run reaches them"
@@ -215,7 +248,7 @@ class QuartzClock:
         return k0 * self.segment_ps
 
     def _extend(self) -> None:
-        k = len(self._rate)
+        k = self._base + len(self._rate)
         t_mid_s = (k + 0.5) * self.segment_ps / PS_PER_S
         rel = self.relative_error_model(t_mid_s)
         if self.wander_ppm_per_sqrt_s:
@@ -235,14 +268,22 @@ class QuartzClock:
 
     def relative_error_at(self, t_ps: int) -> float:
         """Relative frequency error of the segment holding ``t_ps`` (as modelled, wander included)."""
-        k = t_ps // self.segment_ps
+        k = t_ps // self.segment_ps - self._base
+        if k < 0:
+            if t_ps < 0:
+                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
+            raise self._forgotten(f"time {t_ps} ps")
         while len(self._rate) <= k:
             self._extend()
         return self._rel_error[k]
 
     def frequency_hz_at(self, t_ps: int) -> Fraction:
         """Exact frequency (as held) of the segment holding ``t_ps``."""
-        k = t_ps // self.segment_ps
+        k = t_ps // self.segment_ps - self._base
+        if k < 0:
+            if t_ps < 0:
+                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
+            raise self._forgotten(f"time {t_ps} ps")
         while len(self._rate) <= k:
             self._extend()
         return Fraction(self._rate[k] * PS_PER_S, self.unit)
@@ -253,15 +294,30 @@ class QuartzClock:
         """Phase at ``t_ps``: cycles since t = 0 (plus the initial phase) times ``unit``, exact."""
         seg = self.segment_ps
         k = t_ps // seg
+        i = k - self._base
         rate = self._rate
-        if k >= len(rate):
+        if i >= len(rate):
             if t_ps < 0:
                 raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
-            while len(rate) <= k:
+            while len(rate) <= i:
                 self._extend()
-        elif k < 0:
-            raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
-        return self._phase[k] + rate[k] * (t_ps - k * seg)
+        elif i < 0:
+            if t_ps < 0:
+                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
+            raise self._forgotten(f"time {t_ps} ps")
+        return self._phase[i] + rate[i] * (t_ps - k * seg)
+
+    def segment_at(self, t_ps: int) -> tuple[int, int, int, int]:
+        """(P, R, T, P_next) of the segment holding ``t_ps``: its start time T (ps), the phase
+        P there, its rate R (phase units per ps) and the phase P_next at its end. Inside it
+        ``phase(t) = P + R (t - T)`` and a phase p in [P, P_next) is first reached at
+        ``T + ceil((p - P) / R)``: what hot loops inline instead of calling the methods."""
+        self.phase_at(t_ps + self.segment_ps)  # segments k and k + 1 exist (or t is forgotten)
+        k = t_ps // self.segment_ps
+        i = k - self._base
+        if i < 0:
+            raise self._forgotten(f"time {t_ps} ps")
+        return self._phase[i], self._rate[i], k * self.segment_ps, self._phase[i + 1]
 
     def time_of_phase(self, target: int) -> int:
         """The first picosecond at which the phase reaches ``target`` (>= 0)."""
@@ -273,12 +329,14 @@ class QuartzClock:
             while phase[-1] <= target:
                 self._extend()
             if target < phase[0]:
+                if self._base:
+                    raise self._forgotten(f"phase {target}")
                 return 0
             k = bisect.bisect_right(phase, target) - 1
             self._k = k
         delta = target - phase[k]
         rate = self._rate[k]
-        return k * self.segment_ps + (-((-delta) // rate))
+        return (self._base + k) * self.segment_ps + (-((-delta) // rate))
 
     def cycles_at(self, t_ps: int) -> int:
         """Number of clock edges in (0, t_ps]."""

@@ -117,6 +117,9 @@ class RecordingWire(Wire):
     def prune_before(self, t_ps: int) -> None:  # keep history for the reference
         return
 
+    def release_through(self, frame) -> None:  # likewise
+        return
+
 
 # --------------------------------------------------------------------------- baud figures
 
@@ -402,3 +405,29 @@ def test_byte_level_agrees_with_bit_level_reference(data, offset_ppm, phase, par
     frames = list(wire.frames)
     ref = reference_receive(frames, wire.level, rx_baud, fmt.bits_per_frame, fmt, frames[-1].end_ps)
     assert got == ref
+
+
+@pytest.mark.parametrize("batch", [False, True])
+def test_a_sink_that_forces_a_level_gets_every_byte_once(batch):
+    """A sink reacting to a byte by forcing the line later (a fault script unplugging the
+    cable) re-arms the receiver from inside the delivery: each byte still comes once."""
+    kernel, tx, rx, wire, got = make_link()
+    data = bytes(range(0x40, 0x50))
+    forced = []
+
+    def on_byte(t: int, b: int, f: int) -> None:
+        got.append((t, b, f))
+        if not forced:
+            forced.append(t)
+            wire.force_level(t + 10**12, t + 2 * 10**12, 1)  # 1 s on: long after the message
+
+    rx.sink = on_byte
+    if batch:
+        rx.batch_sink = lambda items: [on_byte(*item) for item in items]
+    kernel.schedule(0, tx.write_bytes, data)
+    kernel.schedule(5 * 10**12, tx.write_bytes, data)  # after the forced interval
+    kernel.run()
+    assert [b for _, b, _ in got] == list(data) * 2
+    assert all(f == 0 for _, _, f in got)
+    times = [t for t, _, _ in got]
+    assert times == sorted(times) and len(set(times)) == len(times)

@@ -8,7 +8,8 @@ byte with its error flags at mid-stop-bit) and a :class:`UartTransmitter`.
     holds ``trigger_level`` bytes (FCR RX trigger: 1, 4, 8 or 14). A FIFO holding fewer
     bytes raises the character time-out interrupt (CTI) once no byte has arrived and none
     has been read for ``cti_chars`` character times (4, within the 3.5..4.5 the LPC user
-    manual states). A byte arriving at a full FIFO is lost and sets OE in the line status.
+    manual states). A byte arriving at a full FIFO is lost and sets OE in the line status;
+    it still restarts the time-out.
     LSR bits: DR, OE, PE, FE, BI as the 16550 names them.
 
 8051 serial port (mode 1)
@@ -60,32 +61,57 @@ class Uart16550:
 
     # sink of the sampling receiver
     def receive(self, t_ps: int, byte: int, flags: int) -> None:
+        """One byte, arriving at ``t_ps`` (now, or earlier when a later byte of the same
+        batch is what brought it: see :meth:`receive_batch`)."""
+        self._take(t_ps, byte, flags)
+        if self.fifo:
+            self._time_out_from(t_ps)
+
+    def _take(self, t_ps: int, byte: int, flags: int) -> None:
+        """A byte into the FIFO (or lost to a full one), and RDA at the trigger level.
+
+        Every arrival restarts the character time-out, a byte lost to a full FIFO too: it
+        was written to the receive shift register, which the LPC manual counts as RX FIFO
+        activity ("read or write of UnRSR")."""
         self.bytes_in += 1
         if flags:
             tally_line_errors(self, flags)
+        if self._cti_event is not None:
+            Kernel.cancel(self._cti_event)
+            self._cti_event = None
         if len(self.fifo) >= self.FIFO_DEPTH:
             self.overruns += 1
             self.LSR |= OE
             return
         self.fifo.append((t_ps, byte, flags))
         self.LSR |= DR | (flags & (FE | PE | BI))
-        if self._cti_event is not None:
-            Kernel.cancel(self._cti_event)
-            self._cti_event = None
         if len(self.fifo) >= self.trigger_level:
             self.rda_interrupts += 1
             if self.on_interrupt is not None:
                 self.on_interrupt(t_ps, "RDA")
-        if self.fifo:
-            self._cti_event = self.kernel.schedule(t_ps + self.cti_ps, self._character_timeout)
+
+    def _time_out_from(self, t_ps: int) -> None:
+        """The CTI due ``cti_ps`` after the last activity at ``t_ps``: scheduled, or, when
+        that instant has passed already (a batch handed over late), raised for it now."""
+        due = t_ps + self.cti_ps
+        if due >= self.kernel.now:
+            self._cti_event = self.kernel.schedule(due, self._character_timeout)
+        else:
+            self._raise_cti(due)
 
     def receive_batch(self, items: list[tuple[int, int, int]]) -> None:
-        """A message's clean bytes at once (trigger level 1: each would raise RDA on arrival
-        and be read by its handler before the next one comes). ``on_batch`` gets them with
-        their own arrival times; without it they go through :meth:`receive` one by one."""
+        """A message's clean bytes at once, each with its own arrival time, delivered when
+        the last one arrived. With trigger level 1 (each would raise RDA on arrival and be
+        read by its handler before the next one comes) ``on_batch`` gets them whole.
+        Otherwise they go through the FIFO in order as they arrived: RDA at the trigger
+        level at the byte that reached it, and a character time-out only where the gap to
+        the next byte (or the time since the last one) exceeds the time-out."""
         if self.on_batch is None or self.trigger_level != 1 or self.fifo:
-            for t, b, f in items:
-                self.receive(t, b, f)
+            last = len(items) - 1
+            for i, (t, b, f) in enumerate(items):
+                self._take(t, b, f)
+                if self.fifo and (i == last or items[i + 1][0] > t + self.cti_ps):
+                    self._time_out_from(t)
             return
         self.bytes_in += len(items)
         self.rda_interrupts += len(items)
@@ -96,10 +122,13 @@ class Uart16550:
 
     def _character_timeout(self) -> None:
         self._cti_event = None
+        self._raise_cti(self.kernel.now)
+
+    def _raise_cti(self, t_ps: int) -> None:
         if self.fifo:
             self.cti_interrupts += 1
             if self.on_interrupt is not None:
-                self.on_interrupt(self.kernel.now, "CTI")
+                self.on_interrupt(t_ps, "CTI")
 
     def read_all(self) -> list[tuple[int, int, int]]:
         """What a handler reading RBR until DR clears gets: (arrival time, byte, flags) each."""

@@ -98,6 +98,12 @@ class FrameFormat:
 
 _LEVEL_TABLES: dict[FrameFormat, tuple[tuple[int, ...], ...]] = {}
 
+#: how long a wire with no receiver keeps frames that have ended (Wire.forget_unheard)
+UNHEARD_KEEP_PS = 5 * 10**12
+
+# bytes.translate tables keeping the low k bits of every byte (k = 5, 6, 7)
+_DATA_MASK_TABLES: dict[int, bytes] = {(1 << k) - 1: bytes(b & ((1 << k) - 1) for b in range(256)) for k in (5, 6, 7)}
+
 
 def tally_line_errors(counts: object, flags: int) -> None:
     """Add one character's error flags to ``counts``' framing_errors, parity_errors, breaks."""
@@ -206,7 +212,8 @@ class Frame:
     __slots__ = ("baud", "n0", "levels", "start_ps", "end_ps", "_edges", "byte", "clean_before", "burst_end")
 
     def __init__(
-        self, baud: BaudGenerator, n0: int, levels: tuple[int, ...], byte: int, start_ps: int, end_ps: int
+        self, baud: BaudGenerator, n0: int, levels: tuple[int, ...], byte: int, start_ps: int, end_ps: int,
+        burst_end: bool = True,
     ) -> None:
         self.baud = baud
         self.n0 = n0
@@ -216,7 +223,7 @@ class Frame:
         self.end_ps = end_ps  # = baud.tick_time(n0 + 16 * len(levels))
         self._edges: list[int] | None = None
         self.clean_before = True  # the line is high just before start_ps
-        self.burst_end = True  # the last character of one write (a message): receivers may batch up to it
+        self.burst_end = burst_end  # the last character of one write (a message): receivers may batch up to it
 
     def edges(self) -> list[int]:
         """Bit boundaries e_0..e_N (N = number of bits), ps."""
@@ -379,7 +386,10 @@ class Wire:
 
     def force_level(self, start_ps: int, end_ps: int, level: int) -> None:
         """Force the line to ``level`` on (start_ps, end_ps]: 1 = cable unplugged (an open
-        RS-232 input reads mark), 0 = stuck at space (a break). Must be set before start_ps."""
+        RS-232 input reads mark), 0 = stuck at space (a break). Must be set before start_ps,
+        and before any character it touches is sent: a batching receiver decodes a message
+        when its last character is committed, so a level forced into a message already
+        decoded would not be seen (emulator.faults installs its levels 20 ms ahead)."""
         if end_ps <= start_ps:
             raise UartConfigError(f"wire {self.name}: override ends ({end_ps} ps) before it starts ({start_ps} ps)")
         if level not in (0, 1):
@@ -388,7 +398,7 @@ class Wire:
         bisect.insort(self.overrides, entry)
         self._ov_changed(added=entry)
         if self.receiver is not None:
-            self.receiver.on_line_change()
+            self.receiver.on_line_change(start_ps)
 
     def release_level(self, start_ps: int, end_ps: int, level: int) -> None:
         """Forget a forced level that is over (the receiver's fast path needs no overrides).
@@ -442,10 +452,16 @@ class Wire:
         self.frames_dropped += 1
         for monitor in self.monitors:
             monitor(frame, 0, True)
+        self._end_burst_before(frame)
+
+    def _end_burst_before(self, frame: Frame) -> None:
+        """A message's last character did not reach the line (dropped, or masked whole by a
+        forced level): the character before it, if it is of the same write, ends the message.
+
+        A batching receiver arms on a message's last character only; without this it would
+        not look at the rest of the message until something else re-armed it, possibly long
+        after those characters were sent (and their samples were in the past)."""
         if frame.burst_end and self.frames:
-            # A batching receiver arms on a message's last character; when that one is
-            # lost, the character before it (still queued, of the same write) ends the
-            # message instead, or the receiver would wait for the next message.
             prev = self.frames[-1]
             if not prev.burst_end and prev.end_ps <= frame.start_ps:
                 prev.burst_end = True
@@ -492,6 +508,7 @@ class Wire:
             self.frames_masked += 1
             for listener in self.listeners:
                 listener(frame)
+            self._end_burst_before(frame)
             return
         frame.clean_before = not (self._last_end == frame.start_ps and self._last_level == 0)
         self._last_end = frame.end_ps
@@ -499,7 +516,9 @@ class Wire:
         self.frames.append(frame)
         for listener in self.listeners:
             listener(frame)
-        if self.receiver is not None:
+        if self.receiver is None:
+            self.forget_unheard(frame.start_ps)
+        else:
             if self.overrides:
                 self._wake(self.receiver, frame)
             self.receiver.on_frame(frame)
@@ -521,6 +540,16 @@ class Wire:
         if getattr(pending[3], "__func__", None) is UartReceiver._slow_start:
             Kernel.cancel(pending)
             rx._pending = None
+
+    def forget_unheard(self, t_ps: int) -> None:
+        """On a wire no receiver prunes (the host port's, heard only by a pty, a capture or a
+        trace), forget frames that ended :data:`UNHEARD_KEEP_PS` before ``t_ps``: the listeners
+        took them when they were committed, and the line's level that long ago is asked by
+        nobody (a trace reads at most a second late). Memory stays flat in a day-long serve."""
+        frames = self.frames
+        limit = t_ps - UNHEARD_KEEP_PS
+        while frames and frames[0].end_ps <= limit:
+            frames.popleft()
 
     def prune_before(self, t_ps: int) -> None:
         """Forget frames that ended at or before t (the receiver has passed them).
@@ -549,6 +578,16 @@ class Wire:
                     break
             frames.popleft()
 
+    def release_through(self, frame: Frame) -> None:
+        """Forget ``frame`` and every frame before it: what :meth:`prune_before` does when a
+        receiver delivers a character it proved clean at its stop sample, with no forced
+        level on the line (every earlier frame has ended, and the rest of this one is mark
+        stop bits), without computing the frame's bit edges."""
+        frames = self.frames
+        start = frame.start_ps
+        while frames and frames[0].start_ps <= start:
+            frames.popleft()
+
     def override_touches(self, t0: int, t1: int) -> bool:
         for s, e, _ in self.overrides:
             if s <= t1 and e >= t0:
@@ -557,11 +596,23 @@ class Wire:
 
     def _covered(self, t0: int, t1: int) -> bool:
         """Whether one forced level holds the whole of (t0, t1]."""
+        return self._held_whole(t0, t1, began_before=False)
+
+    def masks(self, t0: int, t1: int) -> bool:
+        """Whether a forced level already on the line that began before t0 holds the whole
+        of (t0, t1]: it sorts first there, so a level forced on (t0, t1] would change nothing."""
+        return self._held_whole(t0, t1, began_before=True)
+
+    def _held_whole(self, t0: int, t1: int, *, began_before: bool) -> bool:
+        """Whether an override starting at or before t0 (strictly before, ``began_before``)
+        ends at or after t1."""
         ov = self.overrides
         if len(ov) <= self._OV_LINEAR:
+            if began_before:
+                return any(s < t0 and t1 <= e for s, e, _ in ov)
             return any(s <= t0 and t1 <= e for s, e, _ in ov)
         starts, max_len = self._ov_index()
-        j = bisect.bisect_right(starts, t0) - 1
+        j = (bisect.bisect_left if began_before else bisect.bisect_right)(starts, t0) - 1
         low = t1 - max_len
         while j >= 0 and starts[j] >= low:
             if t1 <= ov[j][1]:
@@ -612,19 +663,36 @@ class Wire:
             if len(candidates) > 64:
                 break
         ov = self.overrides
-        first = 0
-        if len(ov) > self._OV_LINEAR:
+        n = len(ov)
+        i = 0
+        if n > self._OV_LINEAR:
             starts, max_len = self._ov_index()
-            first = bisect.bisect_left(starts, t0 - max_len)  # earlier ones ended before t0
-        for s, e, _ in ov[first:]:
-            if s > t0:
-                candidates.append(s)
-            if e > t0:
-                candidates.append(e)
-        for c in sorted(set(candidates)):
-            if self.level(c) == 1 and self.level(c + 1) == 0:
-                return c
-        return None
+            i = bisect.bisect_left(starts, t0 - max_len)  # earlier ones ended before t0
+        level = self.level
+        # The overrides in start order, a chunk at a time: every edge before the next
+        # chunk's first start is known once a chunk is in (later overrides start, and so
+        # end, after it), so the first fall below it is the answer. Thousands of forced
+        # levels ahead of now (fast idle noise) cost a chunk, not a sort of them all.
+        while True:
+            j = min(i + 32, n)
+            for s, e, _ in ov[i:j]:
+                if s > t0:
+                    candidates.append(s)
+                if e > t0:
+                    candidates.append(e)
+            horizon = ov[j][0] if j < n else None
+            candidates.sort()
+            last = None
+            for c in candidates:
+                if horizon is not None and c >= horizon:
+                    break
+                if c != last and level(c) == 1 and level(c + 1) == 0:
+                    return c
+                last = c
+            if horizon is None:
+                return None
+            candidates = [c for c in candidates if c >= horizon]
+            i = j
 
 
 # --------------------------------------------------------------------------- transmitter
@@ -641,6 +709,8 @@ class UartTransmitter:
         self.name = name
         self._ticks_per_frame = TICKS_PER_BIT * fmt.bits_per_frame
         self._levels = fmt.level_table()
+        # the shift register holds data_bits bits: the rest of a written byte never leaves
+        self._data_mask = (1 << fmt.data_bits) - 1
         self._burst = False
         self._burst_last = True
         self._next_free_tick = 0  # first tick at which a new frame may start
@@ -652,17 +722,8 @@ class UartTransmitter:
         write: a handler running ahead of the kernel); returns the start time (ps) of its frame."""
         if not 0 <= byte <= 0xFF:
             raise UartConfigError(f"UART {self.name}: not a byte: {byte!r}")
-        now = self.kernel.now if at_ps is None else at_ps
-        if now < self.last_end_ps:
-            # busy: the frame follows the previous one back to back
-            n = self._next_free_tick
-            start = self.last_end_ps
-        else:
-            n = self.baud.tick_at_or_after(now)
-            n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT  # next bit boundary
-            if n < self._next_free_tick:
-                n = self._next_free_tick
-            start = self.baud.tick_time(n)
+        byte &= self._data_mask  # only the low data_bits bits are sent (LSB first)
+        n, start = self._place(at_ps)
         end_tick = n + self._ticks_per_frame
         end = self.baud.tick_time(end_tick)
         self._next_free_tick = end_tick
@@ -674,6 +735,18 @@ class UartTransmitter:
         self.wire.carry(frame)
         return start
 
+    def _place(self, at_ps: int | None) -> tuple[int, int]:
+        """(start tick, start time) of a frame written now (or at ``at_ps``)."""
+        now = self.kernel.now if at_ps is None else at_ps
+        if now < self.last_end_ps:
+            # busy: the frame follows the previous one back to back
+            return self._next_free_tick, self.last_end_ps
+        n = self.baud.tick_at_or_after(now)
+        n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT  # next bit boundary
+        if n < self._next_free_tick:
+            n = self._next_free_tick
+        return n, self.baud.tick_time(n)
+
     def write_bytes(self, data: bytes, at_ps: int | None = None) -> int:
         """Queue several bytes (at ``at_ps`` or now); returns the time (ps) the last stop bit ends.
 
@@ -682,26 +755,49 @@ class UartTransmitter:
         n = len(data)
         if n == 0:
             return self.last_end_ps
-        self._burst = True
-        try:
-            if n == 1 or "write" in self.__dict__:
-                # one byte, or write() replaced on this transmitter (a fault routes it)
+        if n == 1 or "write" in self.__dict__:
+            # one byte, or write() replaced on this transmitter (a fault routes it)
+            self._burst = True
+            try:
                 for i, b in enumerate(data):
                     self._burst_last = i == n - 1
                     self.write(b, at_ps)
-                return self.last_end_ps
-            data = bytes(data)
-            self._burst_last = False
-            self.write(data[0], at_ps)
-        finally:
-            self._burst = False
+            finally:
+                self._burst = False
+            return self.last_end_ps
+        data = bytes(data)
+        if self._data_mask != 0xFF:
+            # only the low data_bits bits of each byte are sent: the frames carry those
+            data = data.translate(_DATA_MASK_TABLES[self._data_mask])
+        wire = self.wire
+        if wire.plain():
+            # the first character as write() and carry() commit it on a plain wire, but
+            # the receiver hears of the message at its last character (below)
+            n0, start = self._place(at_ps)
+            end_tick = n0 + self._ticks_per_frame
+            end = self.baud.tick_time(end_tick)
+            first = Frame(self.baud, n0, self._levels[data[0]], data[0], start, end, False)
+            first.clean_before = not (wire._last_end == start and wire._last_level == 0)
+            wire.frames.append(first)
+            wire._last_end = end
+            wire._last_level = first.levels[-1]
+            wire.frames_sent += 1
+            self.bytes_sent += 1
+            self._next_free_tick = end_tick
+            self.last_end_ps = end
+        else:
+            self._burst = True
+            try:
+                self._burst_last = False
+                self.write(data[0], at_ps)
+            finally:
+                self._burst = False
         # The rest follow back to back (the same arithmetic as write(), inlined: hot path)
         baud = self.baud
         num, den, pn, pd = baud._num, baud._den, baud._phase_num, baud._phase_den
         time_of_phase = baud.crystal.time_of_phase
         tpf = self._ticks_per_frame
         levels = self._levels
-        wire = self.wire
         carry = wire.carry
         n0 = self._next_free_tick
         start = self.last_end_ps
@@ -711,28 +807,49 @@ class UartTransmitter:
             # to what it does then (the same effects, in the same order)
             frames = wire.frames
             rx = wire.receiver
-            batching = rx is not None and rx.batch_sink is not None
+            # the receiver hears of the message at its last character (all of them are
+            # committed at this instant, so it decodes what it would have one by one)
+            # time_of_phase() on the crystal's current segment, inlined (its own code runs
+            # when an instant falls outside that segment)
+            xt = baud.crystal
+            seg_lo = seg_hi = 0
+            seg_rate = 1
+            seg_base = 0
+            # frame 1 follows frame 0 back to back: the line was low just before it only if
+            # frame 0 ended low; every later one follows a character from the level table,
+            # which ends in its (mark) stop bits
+            clean_first = not (wire._last_end == start and wire._last_level == 0)
+            append = frames.append
+            frame = None
             for i in range(1, n):
-                b = data[i]
                 end_tick = n0 + tpf
-                end = time_of_phase(-((-(-((-end_tick * num) // den)) * pn) // pd))
-                lv = levels[b]
-                frame = Frame(baud, n0, lv, b, start, end)
-                if i != last:
-                    frame.burst_end = False
-                frame.clean_before = not (wire._last_end == start and wire._last_level == 0)
-                wire._last_end = end
-                wire._last_level = lv[-1]
-                frames.append(frame)
-                n0, start = end_tick, end
-                if rx is not None and (i == last or not batching):
-                    self._next_free_tick = end_tick
-                    self.last_end_ps = end
-                    rx.on_frame(frame)
-            wire.frames_sent += n - 1
-            self.bytes_sent += n - 1
+                target = -((-(-((-end_tick * num) // den)) * pn) // pd)
+                if seg_lo <= target < seg_hi:
+                    end = seg_base - ((seg_lo - target) // seg_rate)
+                else:
+                    end = time_of_phase(target)
+                    k = xt._k  # a list index: segment xt._base + k
+                    if k + 1 < len(xt._phase):
+                        seg_lo, seg_hi = xt._phase[k], xt._phase[k + 1]
+                        seg_rate = xt._rate[k]
+                        seg_base = (xt._base + k) * xt.segment_ps
+                b = data[i]
+                frame = Frame(baud, n0, levels[b], b, start, end, i == last)
+                append(frame)
+                n0 = end_tick
+                start = end
+            if not clean_first:
+                frames[len(frames) - (n - 1)].clean_before = False
+            wire._last_end = start
+            wire._last_level = frame.levels[-1]
             self._next_free_tick = n0
             self.last_end_ps = start
+            if rx is not None:
+                rx.on_frame(frame)
+            else:
+                wire.forget_unheard(start)
+            wire.frames_sent += n - 1
+            self.bytes_sent += n - 1
             return start
         for i in range(1, n):
             b = data[i]
@@ -800,6 +917,9 @@ class UartReceiver:
         self._decoded: dict[tuple[int, ...], tuple[int, int]] = {}
         self._last_tick = -1  # receiver samples ticks > _last_tick when hunting (-1: from power-on)
         self._pending = None
+        self._queue: list[tuple] | None = None  # decoded characters still to deliver one by one
+        self._queue_next = 0
+        self._schedule = kernel.schedule
         self._prev_clean: Frame | None = None
         #: a sink that takes [(time_ps, byte, flags), ...] for a message's clean bytes at once
         #: (None: one delivery event per byte)
@@ -822,9 +942,19 @@ class UartReceiver:
         if self._pending is None and (frame.burst_end or self.batch_sink is None):
             self._arm()
 
-    def on_line_change(self) -> None:
-        """A forced level was added to the wire (it lies in the future)."""
-        if self._pending is None:
+    def on_line_change(self, start_ps: int | None = None) -> None:
+        """A forced level was added to the wire (it lies in the future: from ``start_ps``).
+
+        A hunting receiver waiting to check a start bit found at a later fall (or at a fall
+        the new level hides) looks again, as for a character committed meanwhile
+        (:meth:`Wire._wake`): the new level's edges lie after now, and so does every fall
+        the search can find that it did not find before, so no sample decided is revisited."""
+        pending = self._pending
+        if pending is None:
+            self._arm()
+        elif pending[3] == self._slow_start and (start_ps is None or start_ps < pending[0]):
+            Kernel.cancel(pending)
+            self._pending = None
             self._arm()
 
     def _arm(self) -> None:
@@ -837,7 +967,7 @@ class UartReceiver:
         later: list[Frame] = []
         for fr in wire.frames:
             if nxt is not None:
-                if self.batch_sink is None or len(later) >= 255:
+                if len(later) >= 255:
                     break
                 later.append(fr)
                 if fr.burst_end:
@@ -845,7 +975,7 @@ class UartReceiver:
                 continue
             if fr.start_ps >= hunt_time:
                 nxt = fr
-                if fr.burst_end or self.batch_sink is None:
+                if fr.burst_end:
                     break
                 continue
             if fr.end_ps > hunt_time and fr is not prev:
@@ -869,14 +999,22 @@ class UartReceiver:
             if items:
                 # A message's clean bytes (back to back) are decoded now and handed to a
                 # batching sink at the last byte's delivery time, each with its own instant
-                # (the sink keeps the order of events); otherwise one event per byte.
+                # (the sink keeps the order of events); otherwise one event per byte, each
+                # scheduled as the one before it is delivered, as _arm() would (the queue
+                # holds what it would find: the same frames, decoded by the same rule).
                 self.fast_path += len(items)
                 if len(items) == 1:
                     self._pending = self.kernel.schedule(items[0][0], self._deliver, *items[0][1:])
+                elif self.batch_sink is None:
+                    self._queue = items
+                    self._queue_next = 1
+                    self._pending = self.kernel.schedule(items[0][0], self._deliver_queued, items[0])
                 else:
                     self._pending = self.kernel.schedule(items[-1][0], self._deliver_batch, items)
                 return
-        edge = wire.next_falling_edge_after(hunt_time)
+        # the hunt compares the sample at the hunt tick with the next one: a fall at the
+        # hunt tick's own instant (the sample there still reads high) counts
+        edge = wire.next_falling_edge_after(hunt_time - 1)
         if edge is None:
             return  # nothing on the line yet; the next frame or forced level re-arms
         self._prev_clean = None
@@ -896,10 +1034,13 @@ class UartReceiver:
         seg = xt.segment_ps
         k = e_first // seg
         xt.phase_at(e_first + seg)  # make sure segments k and k + 1 exist
-        P = xt._phase[k]
-        R = xt._rate[k]
+        i = k - xt._base  # the segment's list index
+        if i < 0:
+            raise xt._forgotten(f"time {e_first} ps")
+        P = xt._phase[i]
+        R = xt._rate[i]
         T = k * seg
-        P_next = xt._phase[k + 1]
+        P_next = xt._phase[i + 1]
         seg_end = T + seg
         tx_seg = tx.segment_ps
         tx_seg_end = (e_first // tx_seg + 1) * tx_seg
@@ -912,23 +1053,34 @@ class UartReceiver:
         w = baud.max_cycle_ps + tx.max_cycle_ps + 4
         bit_tx = TICKS_PER_BIT * p_tx
         back = offset * p_rx
-        a7 = 7 * p_rx
-        a7s = (TICKS_PER_BIT * fs + 7) * p_rx
-        a9 = 9 * p_rx
-        a9s = (TICKS_PER_BIT * (fs - 1) + 9) * p_rx
+        # _fast_decode's five margin checks, as bounds on x = td - e0 (the estimated first
+        # sample tick after the start edge): sample 7 after the leading edges of bit 0 and
+        # of the stop bit, sample 9 before the trailing edges of bit 0 and of the last bit
+        # before the stop bit, the stop sample before the stop bit's trailing edge
+        x_lo = max(w - 7 * p_rx, w - (TICKS_PER_BIT * fs + 7) * p_rx + fs * bit_tx)
+        x_hi = min(
+            bit_tx - 9 * p_rx - w,
+            fs * bit_tx - (TICKS_PER_BIT * (fs - 1) + 9) * p_rx - w,
+            (fs + 1) * bit_tx - back - w,
+        )
+        # x lies in (-w, p_rx + w) for every frame (the first tick after an edge, estimated
+        # to within w): when that whole range passes, no frame needs checking
+        check = not (x_lo < -w and p_rx + w < x_hi)
         decode = self._decode
         table = self.fmt.level_table()
         items: list[tuple] = []
-        prev: Frame | None = None
+        append = items.append
+        # each frame after the first must follow the one before back to back, start with a
+        # space, and come after a clean character whose stop sample precedes its edge
+        prev_end = e_first
         prev_stop = -1
         prev_clean = True
         one_stop = self.fmt.stop_bits == 1
         for fr in frames:
             e0 = fr.start_ps
             lv = fr.levels
-            if prev is not None:
-                if e0 != prev.end_ps or lv[0] != 0 or not prev_clean or e0 <= prev_stop:
-                    break
+            if e0 != prev_end or lv[0] or not prev_clean or e0 <= prev_stop:
+                break
             d = ((P + R * (e0 - T)) * pd // pn) * den // num + 1
             stop_tick = d + offset
             target = -((-(-((-stop_tick * num) // den)) * pn) // pd)
@@ -937,23 +1089,20 @@ class UartReceiver:
             stop_time = T + (-((-(target - P)) // R))
             if stop_time >= end_limit:
                 break
-            td = stop_time - back
-            e_fs = e0 + fs * bit_tx
-            if td + a7 - e0 <= w or td + a7s - e_fs <= w:
-                break
-            if (e0 + bit_tx) - (td + a9) <= w or e_fs - (td + a9s) <= w:
-                break
-            if (e_fs + bit_tx) - stop_time <= w:
-                break
+            if check:
+                x = stop_time - back - e0
+                if not x_lo < x < x_hi:
+                    break
             b = fr.byte
             if lv is table[b]:
-                # the character as sent, in this receiver's format: its byte, no error
+                # the character as sent, in this receiver's format: its byte (the
+                # transmitter, of this same format, kept only its data bits), no error
                 value, flags, clean = b, 0, True
             else:
                 value, flags = decode(lv)
                 clean = (lv[fs] == 1) if one_stop else all(lv[fs:])
-            items.append((stop_time, stop_tick, value, flags, d, fr if clean else None))
-            prev, prev_stop, prev_clean = fr, stop_time, clean
+            append((stop_time, stop_tick, value, flags, d, fr if clean else None))
+            prev_end, prev_stop, prev_clean = fr.end_ps, stop_time, clean
         return items
 
     def _fast_decode(self, fr: Frame) -> tuple | None:
@@ -1035,13 +1184,52 @@ class UartReceiver:
         self._last_tick = stop_tick
         self._prev_clean = clean
         self.last_start_tick = start_tick
-        self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
+        if clean is not None and not self.wire.overrides:
+            self.wire.release_through(clean)
+        else:
+            self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
         if self.enabled:
             self.bytes_received += 1
             if flags:
                 tally_line_errors(self, flags)
             self.sink(self.kernel.now, value, flags)
-        self._arm()
+        if self._pending is None:  # (a sink that forces a level has re-armed us already)
+            self._arm()
+
+    def _deliver_queued(self, item: tuple) -> None:
+        """:meth:`_deliver` for a character of a decoded run (the hot path of one event per
+        byte), then the next character of the run, or a new search once it is done.
+
+        The run's frames leave the wire when the run ends rather than one by one: nothing
+        reads them meanwhile but ``_arm``, which sees them as the line's past either way."""
+        self._pending = None
+        self._last_tick = item[1]
+        self._prev_clean = item[5]
+        self.last_start_tick = item[4]
+        if self.enabled:
+            self.bytes_received += 1
+            flags = item[3]
+            if flags:
+                tally_line_errors(self, flags)
+            self.sink(item[0], item[2], flags)  # item[0] is now: the event's time
+        queue = self._queue
+        assert queue is not None
+        i = self._queue_next
+        if self._pending is None and i < len(queue) and not self.wire.overrides:
+            self._queue_next = i + 1
+            nxt = queue[i]
+            self._pending = self._schedule(nxt[0], self._deliver_queued, nxt)
+            return
+        # the run is over, or a forced level appeared (or the sink re-armed us): decide afresh
+        self.fast_path -= len(queue) - i
+        self._queue = None
+        wire = self.wire
+        if item[5] is not None and not wire.overrides:
+            wire.release_through(item[5])
+        else:
+            wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
+        if self._pending is None:
+            self._arm()
 
     def _deliver_batch(self, items: list[tuple]) -> None:
         """A run of clean bytes of one message, each at its own instant, handed over at once."""
@@ -1050,7 +1238,10 @@ class UartReceiver:
         self._last_tick = last[1]
         self._prev_clean = last[5]
         self.last_start_tick = last[4]
-        self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
+        if last[5] is not None and not self.wire.overrides:
+            self.wire.release_through(last[5])
+        else:
+            self.wire.prune_before(self.kernel.now - self.baud.max_tick_ps * 2)
         if self.enabled:
             n = len(items)
             self.bytes_received += n
@@ -1061,7 +1252,8 @@ class UartReceiver:
                 out.append((t, value, flags))
             assert self.batch_sink is not None
             self.batch_sink(out)
-        self._arm()
+        if self._pending is None:
+            self._arm()
 
     def _majority(self, tick: int) -> int:
         level = self.wire.level
@@ -1072,6 +1264,18 @@ class UartReceiver:
     def _slow_start(self, d: int) -> None:
         """Start bit of the frame detected at tick d, decided at its 9th sample."""
         self._pending = None
+        level = self.wire.level
+        t = self.baud.tick_time
+        if level(t(d)) != 0 or level(t(d - 1)) != 1:
+            # The fall that led here is not a high-to-low change between two ticks: a low
+            # pulse that ended before tick d (shorter than a tick, between two samples), or
+            # a line already low at tick d - 1 (high only between ticks). The sampler sees
+            # nothing at d; it looks at the ticks after d (the first one it compares with
+            # d's sample), where no sample has been decided yet (they are after d + 9's
+            # predecessors: a detection there is checked at d' + 9 > d + 9, in the future).
+            self._last_tick = d
+            self._arm()
+            return
         self.slow_path += 1
         if self._majority(d) == 1:
             # false start: hunt again from here

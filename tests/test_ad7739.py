@@ -500,3 +500,42 @@ def test_arbitrary_byte_streams_never_raise(chunks: list[tuple[int, bytes]], see
     assert all(t1 > t0 for _, t0, t1 in inp.calls)
     total = sum(s.count for s in adc.conversion_stats.values())
     assert total >= len([c for c in adc.history])
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    chunks=st.lists(st.tuples(st.integers(0, 3000), st.lists(_pieces, max_size=4).map(b"".join)), max_size=30),
+    seed=st.integers(0, 3),
+)
+def test_a_transaction_equals_its_bytes_one_transaction_each(chunks: list[tuple[int, bytes]], seed: int) -> None:
+    """The protocol is a byte engine: cutting a transaction into single bytes changes nothing
+    (what the whole-read shortcut of spi_transfer must keep)."""
+    volts = lambda ch, a, b: 2.0 * math.sin(ch + a * 1e-9)  # noqa: E731
+    whole, _, _, _ = make(volts=volts, seed=seed)
+    split, _, _, _ = make(volts=volts, seed=seed)
+    t = T0
+    for dt_us, data in chunks:
+        t += dt_us * US
+        pieces = [bytes((b,)) for b in data] or [b""]  # an empty transaction still advances the chip
+        assert whole.spi_transfer(t, data) == b"".join(split.spi_transfer(t, p) for p in pieces)
+        assert whole.checksum == split.checksum
+        assert [whole.peek_register(a, t) for a in (ADC_STATUS, CH_STATUS, CH_STATUS + 3, IO_PORT, MODE)] == \
+            [split.peek_register(a, t) for a in (ADC_STATUS, CH_STATUS, CH_STATUS + 3, IO_PORT, MODE)]
+    assert whole.spi_bytes == split.spi_bytes
+    assert [c.code for c in whole.history] == [c.code for c in split.history]
+
+
+def test_the_checksum_tables_equal_the_lfsr_bit_by_bit() -> None:
+    """The byte-wise checksum update (two tables) equals eight single-bit LFSR steps: every
+    state with a few bytes, and every byte with a spread of states."""
+    from emulator.hw.ad7739 import _CHECKSUM_HIGH, _CHECKSUM_IN, _checksum_shift8
+
+    def table(s: int, b: int) -> int:
+        return ((s << 8) & 0xFFFF) ^ _CHECKSUM_HIGH[s >> 8] ^ _CHECKSUM_IN[b]
+
+    for s in range(1 << 16):
+        for b in (0x00, 0xFF, 0x5A, s & 0xFF):
+            assert table(s, b) == _checksum_shift8(s, b)
+    for s in range(0, 1 << 16, 257):
+        for b in range(256):
+            assert table(s, b) == _checksum_shift8(s, b)

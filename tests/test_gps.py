@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from emulator.bench import GPS_UART_HZ, Bench
-from emulator.hw.gps import GpsConfig, GpsReceiver
+from emulator.hw.gps import SENTENCES, GpsConfig, GpsReceiver
 from emulator.hw.lines import DigitalLine
 from emulator.hw.uart import BaudGenerator, FrameFormat, UartTransmitter, Wire
 from emulator.hw.vehicle import SOFIA, geodetic_to_ned, stadium
@@ -117,3 +117,26 @@ def test_outage_marks_the_sentences_invalid_and_keeps_pps():
 def test_dates_are_after_2017_so_gpsd_does_not_shift_them():
     s = load_scenario("stadium_paper", ["run.duration_s=1"])
     assert s.gps.start_utc.year >= 2017
+
+
+@pytest.mark.parametrize("kind", SENTENCES)
+def test_every_sentence_the_receiver_offers_reaches_the_navigation_board_intact(kind):
+    """gps.sentences may name any of SENTENCES (GLL and GSA too): the receiver sends one a
+    second and the navigation board's parser accepts each (none rejected)."""
+    from emulator.scenario import load_scenario
+
+    bench = Bench(load_scenario("stadium_paper", ["run.duration_s=5", "ekf.enabled=false", f'gps.sentences=["{kind}"]']))
+    bench.start()
+    bench.run()
+    bench.finish(bench.duration_ps)
+    c = bench.nav.counters
+    assert bench.gps.sentences_sent >= 4 and c.nmea_accepted == bench.gps.sentences_sent and c.nmea_rejected == 0
+
+
+def test_the_schema_offers_exactly_the_sentences_the_receiver_sends():
+    import dataclasses
+
+    from emulator import schema
+
+    kind = {f.name: f for f in dataclasses.fields(schema.Gps)}["sentences"].metadata["kind"]
+    assert set(kind.options) == set(SENTENCES)

@@ -275,6 +275,42 @@ def test_gyro_bias_scale_and_g_sensitivity() -> None:
     assert volts_to_dps(fe.noise_free_input_v(3, t)) == pytest.approx(expected, rel=1e-12)
 
 
+
+def test_the_gyro_saturates_at_its_range_and_its_null_is_an_offset() -> None:
+    """On the stadium bend at 10 m/s the rate is v/r = 15.7 deg/s: a 10 deg/s part reads its
+    range, with the sign of the turn; a null 40 mV above the reference adds 40 mV."""
+    traj = stadium(speeds_mps=(10.0,), hold_s=1000.0)
+    t = 31.0  # on the southern bend (see above)
+    assert volts_to_dps(front_end(traj).noise_free_input_v(3, t)) == pytest.approx(math.degrees(10 / 36.5), rel=1e-12)
+    assert front_end(traj, gyr_range_dps=10.0).noise_free_input_v(3, t) == pytest.approx(10.0 * V_PER_DPS, rel=1e-15)
+    ccw = stadium(direction="ccw", speeds_mps=(10.0,), hold_s=1000.0)  # type: ignore[arg-type]
+    assert front_end(ccw, gyr_range_dps=10.0).noise_free_input_v(3, t) == pytest.approx(-10.0 * V_PER_DPS, rel=1e-15)
+    assert front_end(gyr_null_v=2.54).noise_free_input_v(3, 5.0) == pytest.approx(0.04, rel=1e-12)
+    many = front_end(traj, gyr_range_dps=10.0, gyr_null_v=2.54).noise_free_input_v(3, np.array([5.0, t]))
+    assert many.tolist() == pytest.approx([0.04, 10.0 * V_PER_DPS + 0.04], rel=1e-12)
+
+
+def test_the_accelerometer_full_scale_sets_the_sensitivity_and_the_rails() -> None:
+    """FS = 2 g: Vdd/5 per g, the output at a rail from (Vdd/2)/(Vdd/5) = 2.5 g; FS = 6 g:
+    Vdd/15 per g, rails at 7.5 g. At 32 m/s on the 36.5 m bend the lateral force is
+    v^2/r = 2.86 g: clipped at 2 g full scale, read whole at 6 g."""
+    at_rest = front_end(acc_full_scale_g=6).noise_free_input_v(2, 5.0)
+    assert at_rest == pytest.approx(-3.3 / 15, rel=1e-12)
+    fast = stadium(speeds_mps=(32.0,), hold_s=1000.0)
+    t = np.arange(20.0, 80.0, 0.05)
+    states = fast.states(t - LIS3L02AS4().group_delay_s)
+    t_bend = float(t[np.argmax(np.abs(states.lateral_accel_mps2))])
+    lat_g = float(np.max(np.abs(states.lateral_accel_mps2))) / G0
+    assert lat_g == pytest.approx(32.0**2 / 36.5 / G0, rel=1e-6)
+    fs2 = front_end(fast).noise_free_input_v(1, t_bend)
+    fs6 = front_end(fast, acc_full_scale_g=6).noise_free_input_v(1, t_bend)
+    assert abs(fs2) == pytest.approx(3.3 / 2, rel=1e-15)  # the rail: Vdd/2 from zero g
+    assert abs(fs6) / (3.3 / 15) == pytest.approx(lat_g, rel=1e-9)
+    arr = front_end(fast).noise_free_input_v(1, np.array([t_bend]))
+    assert float(arr[0]) == fs2
+    with pytest.raises(SensorConfigError, match=r"^full_scale_g must be 2 or 6 \(the FS pin\), not 4$"):
+        LIS3L02AS4(full_scale_g=4)
+
 def test_turn_on_offsets_are_the_first_draws_of_the_stream() -> None:
     acc = dataclasses.replace(LIS3L02AS4.ideal(), noise_density_g_per_rthz=0.0, turn_on_sigma_g=2e-3)
     gyr = dataclasses.replace(ADXRS150.ideal(), noise_density_dps_per_rthz=0.0, turn_on_sigma_dps=0.3)

@@ -145,7 +145,7 @@ from typing import Final
 import numpy as np
 
 from emulator.hw.errors import HardwareError, HardwareTypeError, require_real
-from emulator.sim.clock import Clock
+from emulator.sim.clock import Clock, QuartzClock
 
 __all__ = [
     "AD7739",
@@ -277,7 +277,8 @@ SCALE_CYCLES: Final = 163
 SAMPLE_CYCLES_PER_FW: Final = 64
 FW_MIN: Final = 2
 
-_RANGE_FS_AT_2V5: Final[dict[int, tuple[float, bool]]] = {
+#: RNG2..0 -> (full scale in V at a 2.5 V reference, bipolar); it scales with the reference
+RANGE_FULL_SCALE_AT_2V5: Final[dict[int, tuple[float, bool]]] = {
     0b000: (1.25, True),
     0b001: (1.25, False),
     0b010: (0.625, True),
@@ -561,8 +562,24 @@ class AD7739:
         if not isinstance(mosi, (bytes, bytearray, memoryview)):
             raise HardwareTypeError(f"mosi must be bytes, not {type(mosi).__name__}")
         self._advance(t)
+        mosi = bytes(mosi)
+        first = self._byte(t, mosi[0]) if mosi else None
+        if (
+            first is not None and self._acc_read and self._acc_addr >= 0 and not self._acc_in
+            and len(mosi) - 1 == len(self._acc_out) and not any(mosi[1:])
+        ):
+            # a register read clocked out with zeros, whole (the driver's every read): what
+            # _byte() does for each of them, at once (zeros are no checksum input and end
+            # any run of ones; the last one finishes the read)
+            self._acc_in.extend(mosi[1:])
+            self._ones_run = 0
+            self._finish_read(self._acc_addr)
+            self.spi_bytes += len(mosi)
+            return bytes((first,)) + self._acc_out
         out = bytearray()
-        for b in bytes(mosi):
+        if first is not None:
+            out.append(first)
+        for b in mosi[1:]:
             out.append(self._byte(t, b))
         self.spi_bytes += len(out)
         return bytes(out)
@@ -668,6 +685,12 @@ class AD7739:
         return Mode(self._mode_common >> MODE_MD_SHIFT)
 
     @property
+    def last_activity_ps(self) -> int:
+        """The latest instant the chip has been brought to (SPI traffic, :meth:`reset`,
+        :meth:`advance_to`): nothing before it may be asked any more."""
+        return self._t_last
+
+    @property
     def checksum(self) -> int:
         """The checksum register's LFSR state."""
         return self._checksum
@@ -687,14 +710,35 @@ class AD7739:
     # ------------------------------------------------------------------ conversions
 
     def _timing(self, op: _Operation, k: int) -> Conversion:
+        """Conversion ``k`` of ``op`` as scheduled (no code yet)."""
+        start, end, windows, centroid = self._edges(op, k)
+        return Conversion(op.config(k).channel, k, start, end, windows, centroid, scan=op.scan)
+
+    def _edges(self, op: _Operation, k: int) -> tuple[int, int, tuple[tuple[int, int], ...], int]:
+        """(start, end, sample windows, centroid) of conversion ``k`` of ``op``, ps."""
         cfg = op.config(k)
         s = op.start_edge(k)
         toc = self.mclk.time_of_cycle
-        windows = tuple((toc(s + a), toc(s + b)) for a, b in _sample_phases(cfg.chop, cfg.fw))
-        total = sum(b - a for a, b in windows)
-        weighted = sum((a + b) * (b - a) for a, b in windows)
+        start = toc(s)
+        mclk = self.mclk
+        if isinstance(mclk, QuartzClock):
+            # every edge of the conversion in the start's crystal segment, inlined (the
+            # method for any that falls past it): time_of_cycle(n) = time_of_phase(n unit)
+            P, R, T, P_next = mclk.segment_at(start)
+            unit = mclk.unit
+
+            def toc(n: int) -> int:  # noqa: F811 - the same function, on the segment
+                target = n * unit
+                return T - ((P - target) // R) if P <= target < P_next else mclk.time_of_cycle(n)
+
+        windows = tuple([(toc(s + a), toc(s + b)) for a, b in _sample_phases(cfg.chop, cfg.fw)])
+        total = 0
+        weighted = 0
+        for a, b in windows:
+            total += b - a
+            weighted += (a + b) * (b - a)
         centroid = (weighted + total) // (2 * total)  # nearest picosecond
-        return Conversion(cfg.channel, k, toc(s), toc(s + cfg.cycles), windows, centroid, scan=op.scan)
+        return start, toc(s + cfg.cycles), windows, centroid
 
     def _sigma_v(self, cfg: _ChannelConfig) -> float:
         t_s = cfg.cycles / float(self._nominal_hz)
@@ -709,7 +753,7 @@ class AD7739:
         return acc / total
 
     def _full_scale(self, rng: int) -> tuple[float, bool]:
-        fs, bipolar = _RANGE_FS_AT_2V5[rng]
+        fs, bipolar = RANGE_FULL_SCALE_AT_2V5[rng]
         return fs * self.reference_v / 2.5, bipolar
 
     def _code(self, cfg: _ChannelConfig, v: float) -> tuple[int, bool]:
@@ -742,17 +786,17 @@ class AD7739:
                 self._mode_common &= ~0xE0  # MD2..0 -> 000, idle
 
     def _complete_conversion(self, op: _Operation, k: int) -> None:
-        base = self._timing(op, k)
+        start, end, windows, centroid = self._edges(op, k)
         cfg = op.config(k)
-        v = self._measure(cfg, base.sample_windows_ps)
+        v = self._measure(cfg, windows)
         noisy = v + self._sigma_v(cfg) * float(self._rng.standard_normal())
         code, over = self._code(cfg, noisy)
         conv = Conversion(
-            base.channel, k, base.start_ps, base.end_ps, base.sample_windows_ps, base.centroid_ps,
+            cfg.channel, k, start, end, windows, centroid,
             code=code, input_v=v, overrange=over, negative=noisy < 0, scan=op.scan,
         )
         self.history.append(conv)
-        self.conversion_stats[cfg.channel].add(conv.duration_ps)
+        self.conversion_stats[cfg.channel].add(end - start)
         self._latest[cfg.channel] = conv
         self._unread[cfg.channel] = True
 
@@ -991,14 +1035,10 @@ class AD7739:
     # ------------------------------------------------------------------ the byte engine
 
     def _shift_checksum(self, b: int) -> None:
+        # the 16-bit LFSR is linear: eight shifts of (s, b) are the low byte moved up, the
+        # high byte's feedback and the byte's own contribution (tables of _checksum_shift8)
         s = self._checksum
-        for i in range(7, -1, -1):
-            top = s & 0x8000
-            s = (s << 1) & 0xFFFF
-            if top:
-                s ^= CHECKSUM_TAPS
-            s ^= (b >> i) & 1
-        self._checksum = s
+        self._checksum = ((s << 8) & 0xFFFF) ^ _CHECKSUM_HIGH[s >> 8] ^ _CHECKSUM_IN[b]
 
     def _byte(self, t: int, b: int) -> int:
         # 32 consecutive ones on DIN: count them across bytes
@@ -1051,6 +1091,21 @@ class AD7739:
         self._acc_addr = -1
         if Reg.DATA <= addr < Reg.CH_ZS_CAL:
             self._unread[addr - Reg.DATA] = False
+
+
+def _checksum_shift8(s: int, b: int) -> int:
+    """The checksum LFSR clocked with the 8 bits of ``b``, MSB first, from state ``s``."""
+    for i in range(7, -1, -1):
+        top = s & 0x8000
+        s = (s << 1) & 0xFFFF
+        if top:
+            s ^= CHECKSUM_TAPS
+        s ^= (b >> i) & 1
+    return s
+
+
+_CHECKSUM_HIGH: Final = tuple(_checksum_shift8(h << 8, 0) for h in range(256))
+_CHECKSUM_IN: Final = tuple(_checksum_shift8(0, b) for b in range(256))
 
 
 def _trailing_ones(b: int) -> int:

@@ -48,6 +48,9 @@ from emulator.sim.time import PS_PER_MS, PS_PER_S
 from protocol import nmea
 
 MPS_PER_KNOT = 1852.0 / 3600.0
+#: the sentences the receiver can send (GSA: fix type and HDOP only, no satellite IDs,
+#: PDOP or VDOP, as no constellation is modelled)
+SENTENCES: tuple[str, ...] = ("GGA", "RMC", "VTG", "ZDA", "GLL", "GSA")
 
 
 @dataclass(frozen=True)
@@ -370,8 +373,13 @@ class GpsReceiver:
                                            mode="A" if valid else "N", talker=cfg.talker))
             elif kind == "ZDA":
                 out.append(nmea.encode_zda(sod, day, talker=cfg.talker))
+            elif kind == "GLL":
+                out.append(nmea.encode_gll(sod, lat if valid else None, lon if valid else None,
+                                           status="A" if valid else "V", mode="A" if valid else "N", talker=cfg.talker))
+            elif kind == "GSA":
+                out.append(nmea.encode_gsa(3 if valid else 1, cfg.hdop if valid else None, talker=cfg.talker))
             else:
-                raise ValueError(f"Not a sentence the receiver can send: {kind!r} (allowed: GGA, RMC, VTG, ZDA)")
+                raise ValueError(f"Not a sentence the receiver can send: {kind!r} (allowed: {', '.join(SENTENCES)})")
         self.sentences_sent += len(out)
         return out
 
@@ -381,4 +389,4 @@ def fix_as_mapping(fix: GpsFix) -> dict[str, object]:
     return {f: getattr(fix, f) for f in GpsFix.__dataclass_fields__}
 
 
-__all__: Sequence[str] = ["GpsConfig", "GpsFaultTally", "GpsFix", "GpsReceiver", "MPS_PER_KNOT", "fix_as_mapping"]
+__all__: Sequence[str] = ["GpsConfig", "GpsFaultTally", "GpsFix", "GpsReceiver", "MPS_PER_KNOT", "SENTENCES", "fix_as_mapping"]

@@ -257,6 +257,9 @@ class LIS3L02AS4:
             becomes an offset of -divider_error·(Vdd/2) V (0 = ideal).
         mounting: the board axis each sensor axis points along, with sign ('+x' forward,
             '+y' right, '+z' down). Default ('+x', '+y', '+z').
+        full_scale_g: the FS pin's selection, 2 (sensitivity Vdd/5 per g) or 6 (Vdd/15).
+            The output swings rail to rail [P]: beyond ±(Vdd/2) / sensitivity from the
+            zero-g level (±2.5 g at 2 g full scale) it saturates.
     """
 
     vdd_v: float = ACCEL_NOMINAL_VDD_V
@@ -274,8 +277,11 @@ class LIS3L02AS4:
     turn_on_sigma_g: float = 0.0
     divider_error: float = 0.0
     mounting: tuple[str, str, str] = ("+x", "+y", "+z")
+    full_scale_g: int = 2
 
     def __post_init__(self) -> None:
+        if self.full_scale_g not in (2, 6) or isinstance(self.full_scale_g, bool):
+            raise SensorConfigError(f"full_scale_g must be 2 or 6 (the FS pin), not {self.full_scale_g!r}")
         require_real("vdd_v", self.vdd_v, low=2.4, high=3.6, error=SensorConfigError)
         _vec3("bias_g", self.bias_g, low=-2.0, high=2.0)
         _vec3("scale_error", self.scale_error, low=-0.5, high=0.5)
@@ -320,8 +326,14 @@ class LIS3L02AS4:
 
     @property
     def sensitivity_v_per_g(self) -> float:
-        """Actual (ratiometric) sensitivity Vdd/5 (V/g), before scale errors."""
-        return self.vdd_v / 5.0
+        """Actual (ratiometric) sensitivity, Vdd/5 (V/g) at 2 g full scale and Vdd/15 at 6 g,
+        before scale errors."""
+        return self.vdd_v / (5.0 if self.full_scale_g == 2 else 15.0)
+
+    @property
+    def saturation_g(self) -> float:
+        """Reading (g) at which the output reaches a rail: (Vdd/2) / sensitivity."""
+        return self.vdd_v / 2.0 / self.sensitivity_v_per_g
 
     @property
     def mounting_matrix(self) -> FloatArray:
@@ -354,6 +366,10 @@ class ADXRS150:
             turn seen from above reads positive, as the ADXRS150 does lid up).
         temp_v_at_298k, temp_v_per_k: temperature output, 2.50 V at 298.15 K, +8.4 mV/K [P].
         reference_v: the 2.5 V reference output the channels are measured against.
+        null_v: the rate output at zero rate (V); its difference from ``reference_v`` is
+            an offset of the measured voltage (on top of ``bias_dps``).
+        range_dps: the rate range: the output saturates at ± range_dps (the reading's
+            noise-free part is clipped there) [V].
     """
 
     sensitivity_v_per_dps: float = GYRO_NOMINAL_SENSITIVITY_V_PER_DPS
@@ -373,9 +389,13 @@ class ADXRS150:
     temp_v_at_298k: float = 2.50
     temp_v_per_k: float = GYRO_TEMP_V_PER_K
     reference_v: float = 2.5
+    null_v: float = 2.5
+    range_dps: float = 150.0
 
     def __post_init__(self) -> None:
         _positive("sensitivity_v_per_dps", self.sensitivity_v_per_dps)
+        require_real("null_v", self.null_v, low=0.0, high=5.0, error=SensorConfigError)
+        _positive("range_dps", self.range_dps)
         require_real("bias_dps", self.bias_dps, low=-150.0, high=150.0, error=SensorConfigError)
         require_real("scale_error", self.scale_error, low=-0.5, high=0.5, error=SensorConfigError)
         _nonnegative("noise_density_dps_per_rthz", self.noise_density_dps_per_rthz)
@@ -503,6 +523,8 @@ class InertialFrontEnd:
         self._gyro_row = tuple(float(v) for v in gyro_axis @ body_to_board)
         self._gsens_row = tuple(float(v) for v in np.array(gyr.g_sensitivity_dps_per_g) @ body_to_board)
         self._acc_div_offset_v = acc.divider_error * acc.vdd_v / 2.0
+        self._acc_sat_g = acc.saturation_g
+        self._gyro_null_offset_v = gyr.null_v - gyr.reference_v
 
         self._ou = [
             _OuChannel(window_mean_noise_std(acc.noise_density_g_per_rthz, acc.bandwidth_hz, 0.0)
@@ -571,7 +593,10 @@ class InertialFrontEnd:
         ch = self._check_channel(channel)
         if isinstance(t_s, np.ndarray):
             return self._noise_free_array(ch, t_s.astype(np.float64))
-        t_s = require_real("t_s", t_s, error=SensorConfigError)
+        return self._noise_free_scalar(ch, require_real("t_s", t_s, error=SensorConfigError))
+
+    def _noise_free_scalar(self, ch: int, t_s: float) -> float:
+        """:meth:`noise_free_input_v` for a checked channel and a finite float time."""
         t = t_s - self._delay_s(ch)
         celsius = self.installation.temperature_c(t)
         if ch == CHANNEL_GYRO_TEMP:
@@ -582,11 +607,17 @@ class InertialFrontEnd:
         if ch == CHANNEL_YAW_RATE:
             w_body = angular_rate_body(state)
             d_temp = celsius - self.gyro.reference_temp_c
-            rate = self._gyro_reading_dps(f_body, w_body, d_temp, elapsed, math.exp)
-            return float(rate) * self.gyro.sensitivity_v_per_dps
+            rate = float(self._gyro_reading_dps(f_body, w_body, d_temp, elapsed, math.exp))
+            r = self.gyro.range_dps
+            if not -r <= rate <= r:  # the output saturates
+                rate = r if rate > r else -r
+            return rate * self.gyro.sensitivity_v_per_dps + self._gyro_null_offset_v
         d_temp = celsius - self.accelerometer.reference_temp_c
-        a = self._accel_reading_g(ch, f_body, d_temp, elapsed, math.exp)
-        return float(a) * self.accelerometer.sensitivity_v_per_g - self._acc_div_offset_v
+        a = float(self._accel_reading_g(ch, f_body, d_temp, elapsed, math.exp))
+        sat = self._acc_sat_g
+        if not -sat <= a <= sat:  # the output at a rail
+            a = sat if a > sat else -sat
+        return a * self.accelerometer.sensitivity_v_per_g - self._acc_div_offset_v
 
     def _noise_free_array(self, ch: int, t_s: FloatArray) -> FloatArray:
         t = t_s - self._delay_s(ch)
@@ -601,9 +632,12 @@ class InertialFrontEnd:
         if ch == CHANNEL_YAW_RATE:
             w_body = angular_rate_body(states)
             rate = self._gyro_reading_dps(f_body, w_body, celsius - self.gyro.reference_temp_c, elapsed, np.exp)
-            return np.asarray(rate, dtype=np.float64) * self.gyro.sensitivity_v_per_dps
+            r = self.gyro.range_dps
+            rate = np.clip(np.asarray(rate, dtype=np.float64), -r, r)
+            return rate * self.gyro.sensitivity_v_per_dps + self._gyro_null_offset_v
         a = self._accel_reading_g(ch, f_body, celsius - self.accelerometer.reference_temp_c, elapsed, np.exp)
-        return np.asarray(a, dtype=np.float64) * self.accelerometer.sensitivity_v_per_g - self._acc_div_offset_v
+        a = np.clip(np.asarray(a, dtype=np.float64), -self._acc_sat_g, self._acc_sat_g)
+        return a * self.accelerometer.sensitivity_v_per_g - self._acc_div_offset_v
 
     def true_value(self, channel: int, t_s: float) -> float:
         """What an ideal sensor on ``channel`` reads at ``t_s`` s: no errors, noise or delay.
@@ -652,15 +686,18 @@ class InertialFrontEnd:
             SamplingWindowError: the window is empty or starts before the previous window
                 of this channel ended.
         """
-        ch = self._check_channel(channel)
-        for name, value in (("t_start_ps", t_start_ps), ("t_end_ps", t_end_ps)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise HardwareTypeError(f"{name} must be an int number of picoseconds, not {value!r}")
-        t0, t1 = int(t_start_ps), int(t_end_ps)
+        if type(channel) is int and 0 <= channel <= CHANNEL_GYRO_TEMP and type(t_start_ps) is int and type(t_end_ps) is int:
+            ch, t0, t1 = channel, t_start_ps, t_end_ps  # what the ADC passes: nothing to convert
+        else:
+            ch = self._check_channel(channel)
+            for name, value in (("t_start_ps", t_start_ps), ("t_end_ps", t_end_ps)):
+                if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                    raise HardwareTypeError(f"{name} must be an int number of picoseconds, not {value!r}")
+            t0, t1 = int(t_start_ps), int(t_end_ps)
         if t1 <= t0:
             raise SamplingWindowError(
                 f"channel {ch}: sampling window [{t0}, {t1}) ps is empty; the end must be after the start")
-        signal = self.noise_free_input_v(ch, (t0 + t1) / (2 * PS_PER_S))
+        signal = self._noise_free_scalar(ch, (t0 + t1) / (2 * PS_PER_S))
         if ch == CHANNEL_GYRO_TEMP:
             return signal
         return signal + self._noise_mean(ch, t0, t1)

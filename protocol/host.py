@@ -610,8 +610,30 @@ def _check_tuple(cls: str, name: str, value: object, length: int) -> tuple[objec
     return t
 
 
+_CHECK_PLANS: dict[tuple[int, frozenset[str]], tuple[tuple[FieldSpec, ...], tuple[tuple[str, int | None, int, int], ...]]] = {}
+
+
 def _check_layout_fields(obj: object, layout: tuple[FieldSpec, ...], skip: frozenset[str] = frozenset()) -> None:
-    """Type- and width-check every integer field of ``layout`` on ``obj`` (type first)."""
+    """Type- and width-check every integer field of ``layout`` on ``obj`` (type first).
+
+    A quick pass over (name, index, range) first; the first value it cannot pass sends the
+    object through the full check, which names what is wrong."""
+    key = (id(layout), skip)
+    entry = _CHECK_PLANS.get(key)
+    if entry is None or entry[0] is not layout:
+        entry = _CHECK_PLANS[key] = (layout, tuple(
+            (spec.name, spec.index, *_CODE_RANGES[spec.code]) for spec in layout if spec.name not in skip
+        ))
+    for name, index, low, high in entry[1]:
+        v = getattr(obj, name)
+        if index is not None:
+            v = v[index]
+        if (v.__class__ is not int and (v.__class__ is bool or not isinstance(v, int))) or not low <= v <= high:
+            _check_layout_fields_fully(obj, layout, skip)
+            return
+
+
+def _check_layout_fields_fully(obj: object, layout: tuple[FieldSpec, ...], skip: frozenset[str]) -> None:
     cls = type(obj).__name__
     for spec in layout:
         if spec.name in skip:
@@ -692,6 +714,10 @@ class SensorParam:
             raise HostTypeError(f"SensorParam value must be a real number, not {type(value).__name__} ({value!r})")
         if isinstance(value, float) and not math.isfinite(value):
             raise HostFieldError(f"SensorParam value must be finite, got {value!r}", field="mantissa")
+        if isinstance(value, float):
+            # scaling a double by a power of two is exact, and round() on it is half to
+            # even: the same integer as the Fraction below, without the Fractions
+            return cls(round(math.ldexp(value, -e)), e)
         return cls(round(Fraction(value) / Fraction(2) ** e), e)
 
 

@@ -120,7 +120,7 @@ __all__ = [
     "SPEED_DECIMALS", "COURSE_DECIMALS", "HDOP_DECIMALS", "ALTITUDE_DECIMALS",
     "MAGVAR_DECIMALS", "KNOT_MPS", "KMH_MPS", "TWO_DIGIT_YEAR_PIVOT", "REJECTION_REASONS",
     "checksum", "encode_sentence", "encode_gga", "encode_rmc", "encode_vtg", "encode_zda",
-    "parse_sentence", "combine_date_time",
+    "encode_gll", "encode_gsa", "parse_sentence", "combine_date_time",
     "GGA", "RMC", "VTG", "ZDA", "GLL", "Sentence", "NmeaMessage",
     "NmeaRecord", "NmeaStreamDecoder",
 ]
@@ -779,6 +779,52 @@ def encode_zda(utc_seconds: float, date: _dt.date, *, tz_hours: int = 0,
     return _check_standard_length(encode_sentence(talker + "ZDA", fields))
 
 
+def encode_gll(utc_seconds: float, lat_deg: float | None, lon_deg: float | None, *,
+               status: str = "A", mode: str | None = "A", talker: str = "GP") -> bytes:
+    """Encode a GLL sentence: ``llll.ll,a,yyyyy.yy,a,hhmmss.ss,A[,mode]``.
+
+    Args:
+        utc_seconds: seconds of the UTC day of the position (as :func:`encode_gga`).
+        lat_deg, lon_deg: position (as :func:`encode_gga`), both None for empty fields.
+        status: ``"A"`` valid or ``"V"`` not valid.
+        mode: NMEA 2.3 mode indicator, one of ``ADEFMNPRS``, or None to omit the field.
+        talker: two-letter talker, default ``"GP"``.
+
+    Returns:
+        The sentence, CR LF terminated.
+
+    Raises:
+        NmeaTypeError: an argument of the wrong type. NmeaError: ``"bad-value"``.
+    """
+    talker = _talker(talker)
+    fields = [*_format_lat_lon(lat_deg, lon_deg), _format_time(utc_seconds), _choice("status", status, "AV")]
+    if mode is not None:
+        fields.append(_choice("mode", mode, _MODES))
+    return _check_standard_length(encode_sentence(talker + "GLL", fields))
+
+
+def encode_gsa(fix_type: int, hdop: float | None, *, selection: str = "A", talker: str = "GP") -> bytes:
+    """Encode a GSA sentence with the fix type and HDOP: the twelve satellite-ID fields,
+    PDOP and VDOP are left empty (for a receiver that models no constellation).
+
+    Args:
+        fix_type: 1 no fix, 2 2D, 3 3D.
+        hdop: HDOP (as :func:`encode_gga`), or None (empty).
+        selection: ``"A"`` automatic 2D/3D or ``"M"`` manual.
+        talker: two-letter talker, default ``"GP"``.
+
+    Returns:
+        The sentence, CR LF terminated.
+
+    Raises:
+        NmeaTypeError: an argument of the wrong type. NmeaError: ``"bad-value"``.
+    """
+    talker = _talker(talker)
+    fields = [_choice("selection", selection, "AM"), str(_integer("fix_type", fix_type, 1, 3)), *([""] * 12),
+              "", _format_fixed("hdop", hdop, HDOP_DECIMALS, 0.0, 99.99), ""]
+    return _check_standard_length(encode_sentence(talker + "GSA", fields))
+
+
 # ---------------------------------------------------------------------------------------
 # Parser
 
@@ -858,6 +904,13 @@ class _Fields:
             raise self.error(index, f"{what} (expected a decimal number)")
         return float(text)
 
+    def nonnegative(self, index: int, what: str) -> float | None:
+        """A decimal that cannot be below 0 (a speed over ground, a dilution of precision)."""
+        value = self.decimal(index, what)
+        if value is not None and value < 0:
+            raise self.error(index, f"{what} (expected a decimal number >= 0)")
+        return value
+
     def unsigned(self, index: int, what: str) -> int | None:
         text = self.text(index)
         if text is None:
@@ -897,7 +950,7 @@ def _parse_gga(talker: str, f: _Fields, end: int) -> GGA:
                lat_deg=f.angle(1, "NS", 90, "latitude"),
                lon_deg=f.angle(3, "EW", 180, "longitude"),
                quality=f.unsigned(5, "quality"), satellites=f.unsigned(6, "satellites"),
-               hdop=f.decimal(7, "HDOP"), altitude_m=f.decimal(8, "altitude"),
+               hdop=f.nonnegative(7, "HDOP"), altitude_m=f.decimal(8, "altitude"),
                geoid_separation_m=f.decimal(10, "geoid separation"),
                dgps_age_s=f.decimal(12, "DGPS age"), dgps_station=f.text(13))
 
@@ -919,7 +972,7 @@ def _parse_two_digit_date(f: _Fields, index: int) -> _dt.date | None:
 def _parse_rmc(talker: str, f: _Fields, end: int) -> RMC:
     f.count((11, 12, 13), end)
     utc_text, utc_seconds = f.time(0)
-    speed_knots = f.decimal(6, "speed")
+    speed_knots = f.nonnegative(6, "speed")
     magvar = f.decimal(9, "magnetic variation")
     if magvar is not None:
         direction = f.letter(10, "EW", "magnetic variation direction")
@@ -941,14 +994,14 @@ def _parse_vtg(talker: str, f: _Fields, end: int) -> VTG:
     if len(f.texts) == 4:  # NMEA 1.x: true course, magnetic course, knots, km/h
         return VTG(talker=talker, course_true_deg=f.decimal(0, "true course"),
                    course_magnetic_deg=f.decimal(1, "magnetic course"),
-                   speed_knots=f.decimal(2, "speed"), speed_kmh=f.decimal(3, "speed"),
+                   speed_knots=f.nonnegative(2, "speed"), speed_kmh=f.nonnegative(3, "speed"),
                    mode=None)
     f.count((8, 9), end)
     for index, unit in ((1, "T"), (3, "M"), (5, "N"), (7, "K")):
         f.unit(index, unit)
     return VTG(talker=talker, course_true_deg=f.decimal(0, "true course"),
                course_magnetic_deg=f.decimal(2, "magnetic course"),
-               speed_knots=f.decimal(4, "speed"), speed_kmh=f.decimal(6, "speed"),
+               speed_knots=f.nonnegative(4, "speed"), speed_kmh=f.nonnegative(6, "speed"),
                mode=f.letter(8, _MODES, "mode"))
 
 

@@ -406,6 +406,19 @@ def test_sensor_param_resolution(value: Fraction, exp2: int) -> None:
     assert p.value == float(p.exact)  # the float is exact
 
 
+@given(st.floats(min_value=-1000, max_value=1000, allow_subnormal=True), st.integers(-40, 0))
+def test_sensor_param_from_a_float_is_the_exact_nearest_half_to_even(value: float, exp2: int) -> None:
+    """The float path (a power-of-two scaling) gives the exact rational rounding."""
+    exact = round(Fraction(value) / Fraction(2) ** exp2)
+    if abs(exact) > 2**31 - 1:
+        with pytest.raises(HostFieldError):
+            SensorParam.from_value(value, exp2)
+        return
+    assert SensorParam.from_value(value, exp2).mantissa == exact
+    assert SensorParam.from_value(0.5 * 2.0**exp2, exp2).mantissa == 0  # a tie goes to even
+    assert SensorParam.from_value(1.5 * 2.0**exp2, exp2).mantissa == 2
+
+
 # --------------------------------------------------------------------------- field validation
 
 

@@ -23,7 +23,7 @@ from protocol import nmea
 from protocol.errors import NmeaError, NmeaTypeError, ProtocolError
 from protocol.nmea import (
     GGA, GLL, RMC, VTG, ZDA, NmeaStreamDecoder, Sentence, checksum, combine_date_time,
-    encode_gga, encode_rmc, encode_sentence, encode_vtg, encode_zda, parse_sentence,
+    encode_gga, encode_gll, encode_gsa, encode_rmc, encode_sentence, encode_vtg, encode_zda, parse_sentence,
 )
 
 # The worked example of NMEA 0183 references (e.g. the u-blox and NovAtel manuals).
@@ -225,6 +225,32 @@ def test_zda_round_trip(t: float, day: dt.date, tz_h: int, tz_m: int, talker: st
     assert isinstance(zda, ZDA) and zda.talker == talker
     assert zda.utc_seconds is not None and abs(zda.utc_seconds - t) <= TIME_TOL
     assert (zda.date, zda.tz_hours, zda.tz_minutes) == (day, tz_h, tz_m)
+
+
+@given(utc_seconds, st.none() | st.tuples(latitudes, longitudes), st.sampled_from("AV"),
+       st.none() | st.sampled_from("ADEN"), talkers)
+@settings(max_examples=100)
+def test_gll_round_trip(t: float, position: tuple[float, float] | None, status: str, mode: str | None,
+                        talker: str) -> None:
+    lat, lon = position if position is not None else (None, None)
+    gll = parse_sentence(encode_gll(t, lat, lon, status=status, mode=mode, talker=talker))
+    assert isinstance(gll, GLL) and gll.talker == talker and (gll.status, gll.mode) == (status, mode)
+    assert gll.utc_seconds is not None and abs(gll.utc_seconds - t) <= TIME_TOL
+    if position is None:
+        assert (gll.lat_deg, gll.lon_deg) == (None, None)
+    else:
+        assert gll.lat_deg is not None and abs(gll.lat_deg - lat) <= ANGLE_TOL
+        assert gll.lon_deg is not None and abs(gll.lon_deg - lon) <= ANGLE_TOL
+
+
+def test_gsa_carries_the_fix_type_and_hdop_and_leaves_the_rest_empty() -> None:
+    assert encode_gsa(3, 0.9) == sentence("GPGSA,A,3,,,,,,,,,,,,,,0.90,")
+    assert encode_gsa(1, None, talker="GN") == sentence("GNGSA,A,1,,,,,,,,,,,,,,,")
+    gsa = parse_sentence(encode_gsa(2, 12.345, selection="M"))
+    assert isinstance(gsa, Sentence) and gsa.sentence_type == "GSA"
+    assert gsa.fields[:2] == ("M", "2") and gsa.fields[15] == "12.35" and len(gsa.fields) == 17
+    with pytest.raises(nmea.NmeaError):
+        encode_gsa(4, 1.0)
 
 
 def test_encoders_print_documented_precision() -> None:
@@ -801,3 +827,18 @@ def test_records_are_frozen() -> None:
         record.offset = 3  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         record.sentence.lat_deg = 0.0  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize("body", [
+    "GPRMC,100001.00,A,4239.43255,N,02321.32970,E,-5.0,,010624,,,A",  # speed over ground below 0
+    "GPGGA,100001.00,4239.43255,N,02321.32970,E,1,08,-1.0,560.00,M,36.50,M,,",  # HDOP below 0
+    "GPVTG,45.0,T,,M,-0.5,N,-0.9,K,A",
+])
+def test_a_negative_speed_or_dilution_is_a_rejected_sentence(body: str) -> None:
+    """The NMEA decimal allows a sign, but a speed over ground or an HDOP below 0 is no
+    reading a receiver gives: the sentence is refused (the firmware counts it rejected)."""
+    line = encode_sentence(body[:5], body[6:].split(","))
+    with pytest.raises(NmeaError, match=r"expected a decimal number >= 0"):
+        parse_sentence(line)
+    unsigned = body.replace("-", "")
+    assert parse_sentence(encode_sentence(unsigned[:5], unsigned[6:].split(","))) is not None  # unsigned: fine

@@ -15,7 +15,10 @@ once against an arithmetic. This module holds
   validity time: it keeps the states, covariances and inertial sets of the last
   ``history_s`` seconds, rolls back to the set before the fix's epoch, propagates to the
   epoch, updates, and re-propagates the buffered sets (cost: one extra partial step plus
-  one step per set received since the epoch, per fix);
+  one step per set received since the epoch, per fix). A time update across more than
+  ``MAX_GAP_S`` (a time base that jumped, a sender gone for long) is not propagated in
+  sub-steps: the filter restarts, to be initialised again by the next fast enough fix,
+  so no step costs more than ``ceil(MAX_GAP_S / max_step_s)`` model steps;
 * :class:`ShadowedEkf`, a fixed-point filter with its float64 shadow and their difference.
 
 Errors: see the tree in :mod:`firmware_model.ekf_model` (re-exported here).
@@ -80,6 +83,10 @@ _OP_MAC = int(Op.MAC)
 _OP_NARROW = int(Op.NARROW)
 #: Times closer than this (s) are the same instant (fix epoch vs. set time).
 TIME_TOLERANCE_S = 1e-6
+#: The longest interval (s) a time update propagates across; beyond it the filter restarts.
+#: Far above the sets' 0.1 s (and a few seconds of an unplugged cable), far below the
+#: thousands of seconds a misnumbered set can claim.
+MAX_GAP_S = 10.0
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -825,6 +832,9 @@ class EkfStats:
     measurement_update_cycles_total: int = 0
     measurement_update_cycles_max: int = 0
     measurement_update_calls: int = 0
+    #: Restarts: time updates across more than MAX_GAP_S, and restart() calls (the state
+    #: dropped, to be initialised again by a fix).
+    restarts: int = 0
 
     def mean_nis(self, component: str | None = None) -> float:
         """Mean r²/S over every evaluated innovation (of one component, or all)."""
@@ -892,6 +902,8 @@ class NavigationEkf(Generic[S]):
         self.kernel: CovarianceKernel[S] = arithmetic.kernel(self.model)
         self.stats = EkfStats()
         self._state: list[S] | None = None
+        self._updates = 0  # changes of state, covariance or time (the estimate cache's key)
+        self._estimate_cache: tuple[int, NavEstimate] | None = None
         self._cov: Any = None
         self._time_s: float | None = None
         self._origin = (0.0, 0.0)
@@ -902,6 +914,7 @@ class NavigationEkf(Generic[S]):
         self._consecutive = [0, 0, 0, 0]
         self._gate_sigma = config.gate_sigma
         self._max_step = config.max_step_s
+        self.max_gap_s = max(MAX_GAP_S, config.max_step_s)
 
     # ---- constructors ------------------------------------------------------------
 
@@ -947,9 +960,17 @@ class NavigationEkf(Generic[S]):
         """The current estimate; raises EkfStateError before initialisation."""
         if self._state is None or self._time_s is None:
             raise EkfStateError("the filter has no estimate yet: no fix fast enough to initialise from")
+        # the filter's task and its host port both ask after each set: one conversion per
+        # update (every update of state, covariance or time counts in _updates)
+        key = self._updates
+        cached = self._estimate_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
         state = self.model.state_to_float(self._state)
         cov = self.kernel.to_float(self._cov)
-        return NavEstimate(
+        state.flags.writeable = False  # shared by every caller until the next update
+        cov.flags.writeable = False
+        est = NavEstimate(
             time_s=self._time_s,
             north_m=float(state[0]) + self._origin[0],
             east_m=float(state[1]) + self._origin[1],
@@ -959,6 +980,8 @@ class NavigationEkf(Generic[S]):
             state=state,
             covariance=cov,
         )
+        self._estimate_cache = (key, est)
+        return est
 
     # ---- time update -------------------------------------------------------------------
 
@@ -968,7 +991,10 @@ class NavigationEkf(Generic[S]):
         ``accel_mps2`` (forward acceleration, m/s²) and ``gyro_rps`` (yaw rate, rad/s) are
         the readings converted with nominal sensitivities; the step covers the ``dt_s``
         seconds ending at ``set_time_s``. Raises EkfInputError on a non-finite value, a
-        non-positive ``dt_s`` or a ``set_time_s`` not after the previous one.
+        non-positive ``dt_s`` or a ``set_time_s`` not after the previous one. A ``dt_s``
+        beyond ``max_gap_s`` is not propagated: the filter restarts (state, covariance,
+        history and pending fix dropped, counted in ``stats.restarts``) and records this
+        set as its first.
         """
         if not (
             type(set_time_s) is float and type(accel_mps2) is float and type(gyro_rps) is float
@@ -981,12 +1007,15 @@ class NavigationEkf(Generic[S]):
             raise EkfInputError(
                 f"time_update: set_time_s = {set_time_s!r} is not after the previous set ({self._time_s!r})"
             )
+        if dt_s > self.max_gap_s:
+            self._drop_state()
         ar = self.arithmetic
         c0 = ar.cycles
         accel, gyro = self.model.inputs(accel_mps2, gyro_rps)
         if self._state is not None:
             self._state, self._cov = self._propagate(self._state, self._cov, accel, gyro, dt_s)
         self._time_s = float(set_time_s)
+        self._updates += 1
         if self.config.delay_compensation:
             self._history.append((self._time_s, self._state, self._cov, accel, gyro, float(dt_s)))
         st = self.stats
@@ -1001,6 +1030,23 @@ class NavigationEkf(Generic[S]):
             c1 = ar.cycles
             self._fuse_in_past(pending)
             self._account_measurement(ar.cycles - c1)
+
+    def restart(self) -> None:
+        """Start over on a new time base (the sets' times went back): state, covariance,
+        history, pending fix and time dropped; the next sets and a fast enough fix
+        initialise the filter again. Statistics and the origin are kept."""
+        self._drop_state()
+        self._time_s = None
+        self._last_fused_s = -math.inf
+
+    def _drop_state(self) -> None:
+        self._state = None
+        self._cov = None
+        self._history.clear()
+        self._pending = None
+        self._consecutive = [0, 0, 0, 0]
+        self._updates += 1
+        self.stats.restarts += 1
 
     @staticmethod
     def _check_inputs(set_time_s: float, accel_mps2: float, gyro_rps: float, dt_s: float) -> None:
@@ -1066,6 +1112,7 @@ class NavigationEkf(Generic[S]):
         if self._state is None:
             return self._initialise_now(fix)
         self._state, self._cov, comps = self._apply(self._state, self._cov, fix)
+        self._updates += 1
         self._last_fused_s = fix.valid_time_s
         self.stats.fixes_fused += 1
         return FixOutcome("fused", fix.valid_time_s, comps)
@@ -1075,6 +1122,7 @@ class NavigationEkf(Generic[S]):
             self.stats.fixes_too_slow += 1
             return FixOutcome("too-slow", fix.valid_time_s)
         self._state, self._cov = self._initial(fix)
+        self._updates += 1
         if self._time_s is None:
             self._time_s = fix.valid_time_s
         self._last_fused_s = fix.valid_time_s
@@ -1154,6 +1202,7 @@ class NavigationEkf(Generic[S]):
             hist[j] = (t_j, state, cov, accel, gyro, dt_j)
             steps += 1
         self._state, self._cov = state, cov
+        self._updates += 1
         self._last_fused_s = t
         st.repropagated_steps += steps
         if initialising:
@@ -1213,6 +1262,11 @@ class ShadowedEkf:
         """Both filters' time update."""
         self.fixed.time_update(set_time_s, accel_mps2, gyro_rps, dt_s)
         self.reference.time_update(set_time_s, accel_mps2, gyro_rps, dt_s)
+
+    def restart(self) -> None:
+        """Both filters' restart (:meth:`NavigationEkf.restart`)."""
+        self.fixed.restart()
+        self.reference.restart()
 
     def measurement_update(self, fix: GpsFix) -> tuple[FixOutcome, FixOutcome]:
         """Both filters' measurement update; returns (fixed outcome, reference outcome)."""

@@ -3,7 +3,9 @@
 What it does, timed in its own machine cycles
 ---------------------------------------------
 * Power-on: drives the AD7739 like a driver would (32 ones reset, I/O port RDYFN, each
-  channel's setup (ENABLE, range) and conversion time (CHOP, FW)), then waits for start.
+  channel's setup (ENABLE, range) and conversion time (CHOP, FW)), then waits for start
+  (a start that comes before the initialisation is done is ignored). A reset holds the MCU
+  until its boot; a later reset, while in reset or booting, restarts that from itself.
 * Start: the serial interrupt (entry 3..9 machine cycles, drawn per interrupt) reads SBUF;
   a :data:`protocol.inertial.START_CHAR` begins a measurement cycle *in that handler*:
   set 0 begins at the handler's first instruction and timer 2 (16-bit auto-reload, so its
@@ -70,9 +72,18 @@ class InertialFirmwareConfig:
     fw: int = 46
     chop: bool = True
     ranges: tuple[int, int, int, int] = (0b000, 0b000, 0b000, 0b100)  # ±1.25 V x3, ±2.5 V gyro
+    #: the four AD7739 channels scanned, ascending; their codes fill the frame's ax, ay, az
+    #: and yaw-rate fields in this order
+    channels: tuple[int, int, int, int] = ADC_CHANNELS
     rdyfn: int = 1
     clamp: bool = True
     resolution_bits: int = 24
+
+    def __post_init__(self) -> None:
+        chs = self.channels
+        if (not isinstance(chs, tuple) or len(chs) != 4 or any(type(c) is not int or not 0 <= c <= 7 for c in chs)
+                or list(chs) != sorted(set(chs))):
+            raise ValueError(f"channels must be four ascending AD7739 channels 0..7 (the frame's four codes), not {chs!r}")
 
     @property
     def set_period_machine_cycles(self) -> int:
@@ -86,7 +97,7 @@ class SetRecord:
     sequence: int  # unwrapped
     frame: SampleSetFrame
     begin_ps: int  # the set's first instruction
-    centroids_ps: tuple[int, int, int, int]  # true sampling instants, channels 0..3
+    centroids_ps: tuple[int, int, int, int]  # true sampling instants of the four scanned channels
     cycle_start_ps: int  # the start handler that began this set's cycle (or free-run anchor)
     frame_write_ps: int
     frame_end_ps: int  # the frame's last stop bit ends
@@ -136,6 +147,11 @@ class InertialFirmware:
         self._flags_next = FrameFlags(0)
         self._set_begin_ps = 0
         self._free_running = False
+        self._t_adc = 0
+        self._mode_bits = 0
+        # power cycles: a reset begins a new one, and events scheduled in an older one are void
+        self._power_cycle = 0
+        self._boot_event: list | None = None  # the pending boot, or the end of the boot sequence
         # counters
         self.starts_received = 0
         self.starts_ignored = 0
@@ -149,6 +165,10 @@ class InertialFirmware:
 
     def power_on(self, t_ps: int, *, already_running: bool = False) -> int:
         """Initialise the AD7739 as a driver does; returns when the firmware is ready.
+
+        The firmware runs (takes starts) from the returned instant: a start received while
+        it is still initialising the ADC is ignored (``bytes_ignored``), as it comes before
+        the serial port is enabled. A reset before then abandons this boot.
 
         ``already_running``: the board was switched on before simulated time 0 (a run
         starts with both boards initialised, at a PPS edge), so the initialisation's SPI
@@ -168,28 +188,59 @@ class InertialFirmware:
         spi(b"\xff\xff\xff\xff")  # 32 ones: interface and register reset
         spi(bytes([Reg.IO_PORT, adc_regs.IO_RDYFN if cfg.rdyfn else 0]))
         mode_bits = (adc_regs.MODE_24_16_BIT if cfg.resolution_bits == 24 else 0) | (adc_regs.MODE_CLAMP if cfg.clamp else 0)
-        for ch, rng_bits in zip(ADC_CHANNELS, cfg.ranges):
+        for ch, rng_bits in zip(cfg.channels, cfg.ranges):
             spi(bytes([Reg.CH_SETUP + ch, adc_regs.SETUP_ENABLE | rng_bits]))
             spi(bytes([Reg.CONV_TIME + ch, (adc_regs.CT_CHOP if cfg.chop else 0) | cfg.fw]))
             spi(bytes([Reg.MODE + ch, (Mode.IDLE << adc_regs.MODE_MD_SHIFT) | mode_bits]))
         self._mode_bits = mode_bits
-        self.running = True
         self.started = False
         self._flags_next = FrameFlags.RESET_SEEN
+        if t <= self.kernel.now:
+            self._ready()
+        else:
+            self._boot_event = self.kernel.schedule(t, self._ready)
         return t
 
+    def _ready(self) -> None:
+        """The initialisation is done: interrupts on, the firmware waits for a start."""
+        self._boot_event = None
+        self.running = True
+
     def reset(self, t_ps: int, boot_ps: int) -> None:
-        """Brown-out or watchdog reset at t: everything stops; the firmware boots again."""
+        """Brown-out or watchdog reset at t: everything stops; the firmware boots again.
+
+        The MCU is held in reset until ``t_ps + boot_ps``, then runs its boot sequence
+        (:meth:`power_on`). A reset while in reset, or while booting, restarts that from
+        this reset: only the latest reset's boot runs, and the firmware runs only once it
+        has finished."""
         self.resets += 1
+        self._power_cycle += 1  # voids every event of the previous power cycle
         self.running = False
         self._acquiring = False
+        self._pending_start = None
+        self._free_running = False
         if self._next_event is not None:
             Kernel.cancel(self._next_event)
             self._next_event = None
-        self.kernel.schedule(t_ps + boot_ps, self._boot)
+        if self._boot_event is not None:
+            Kernel.cancel(self._boot_event)
+        self._boot_event = self.kernel.schedule(t_ps + boot_ps, self._boot)
 
     def _boot(self) -> None:
-        self.power_on(self.kernel.now)
+        self._boot_event = None
+        # A handler's bit-banged SPI is committed to the AD7739 when the handler runs, so a
+        # reset inside one (or inside the boot sequence) leaves accesses up to about a
+        # millisecond after it on the chip. The boot's first access (32 ones, which reset
+        # the chip whatever came before) is not put before them.
+        self.power_on(max(self.kernel.now, self.adc.last_activity_ps))
+
+    def _schedule_live(self, t_ps: int, callback: Callable[..., None], *args: object) -> None:
+        """Schedule ``callback(*args)`` at t unless a reset comes first."""
+        self.kernel.schedule(t_ps, self._if_live, self._power_cycle, callback, args)
+
+    def _if_live(self, power_cycle: int, callback: Callable[..., None], args: tuple) -> None:
+        if power_cycle == self._power_cycle:
+            callback(*args)
 
     # ------------------------------------------------------------------ start
 
@@ -218,7 +269,12 @@ class InertialFirmware:
                 Kernel.cancel(self._next_event)
             self.adc.spi_transfer(max(start, self._t_adc), bytes([Reg.MODE, (Mode.IDLE << adc_regs.MODE_MD_SHIFT) | self._mode_bits]))
             self._flags_next |= FrameFlags.MID_CYCLE_START
-        self.kernel.schedule(max(start, self.kernel.now), self._begin_cycle, start)
+        elif self._next_event is not None:
+            # the handler restarts the set timer (clearing its flag): a slot or free-run
+            # deadline due before the new cycle begins must not begin a set of the old one
+            Kernel.cancel(self._next_event)
+            self._next_event = None
+        self._schedule_live(max(start, self.kernel.now), self._begin_cycle, start)
 
     def _new_cycle(self, t_start_ps: int) -> None:
         """A start handled at t: the next cycle's grid is anchored there."""
@@ -235,7 +291,7 @@ class InertialFirmware:
 
     def _begin_cycle(self, t_start_ps: int) -> None:
         self._new_cycle(t_start_ps)
-        self._begin_set(t_start_ps)
+        self._begin_set(t_start_ps, "serial")
 
     # ------------------------------------------------------------------ sets
 
@@ -254,15 +310,18 @@ class InertialFirmware:
         if not self.running:
             return
         start, _ = self.cpu.interrupt(self.kernel.now, 0, "timer")
-        self._begin_set(start)
+        self._begin_set(start, "timer")
 
-    def _begin_set(self, t_ps: int) -> None:
+    def _begin_set(self, t_ps: int, handler: str) -> None:
+        """Set acquisition begins in ``handler`` (the one whose body runs at t): the mode
+        write that starts the AD7739's continuous conversions, bit-banged by that handler."""
         cfg = self.cfg
         self._acquiring = True
         self._set_begin_ps = t_ps
-        # bit-banged write of continuous mode at channel 0's mode register: 16 bits
+        # bit-banged write of continuous mode at the first scanned channel's mode register: 16 bits
         t_w = self.cpu.after_cycles(t_ps, 16 * cfg.spi_machine_cycles_per_bit)
-        self.adc.spi_transfer(t_w, bytes([Reg.MODE + ADC_CHANNELS[0], (Mode.CONTINUOUS << adc_regs.MODE_MD_SHIFT) | self._mode_bits]))
+        self.adc.spi_transfer(t_w, bytes([Reg.MODE + cfg.channels[0], (Mode.CONTINUOUS << adc_regs.MODE_MD_SHIFT) | self._mode_bits]))
+        self.cpu.hold_until(t_ps, t_w, handler)
         self._t_adc = t_w
         self._codes: dict[int, int] = {}
         self._centroids: dict[int, int] = {}
@@ -284,13 +343,14 @@ class InertialFirmware:
         cfg = self.cfg
         spb = cfg.spi_machine_cycles_per_bit
         t, _ = self.cpu.interrupt(self.kernel.now, 0, "rdy")
+        t_body = t
         adc = self.adc
         if cfg.rdyfn:
-            wanted = [ch for ch in ADC_CHANNELS if ch not in self._codes]
+            wanted = [ch for ch in cfg.channels if ch not in self._codes]
         else:
             t = self.cpu.after_cycles(t, 16 * spb)
             status = adc.spi_transfer(t, bytes([adc_regs.COMMS_READ | Reg.ADC_STATUS, 0]))[1]
-            wanted = [ch for ch in ADC_CHANNELS if status & (1 << ch) and ch not in self._codes]
+            wanted = [ch for ch in cfg.channels if status & (1 << ch) and ch not in self._codes]
         width = 3 if cfg.resolution_bits == 24 else 2
         for ch in wanted:
             t = self.cpu.after_cycles(t, 8 * (1 + width) * spb)
@@ -301,7 +361,8 @@ class InertialFirmware:
             self._codes[ch] = code
             conv = self._latest_conversion(ch)
             self._centroids[ch] = conv
-        if len(self._codes) < len(ADC_CHANNELS):
+        if len(self._codes) < len(cfg.channels):
+            self.cpu.hold_until(t_body, t, "rdy")  # the reads were bit-banged by the handler
             self._t_adc = t
             self._wait_rdy(t)
             return
@@ -311,6 +372,7 @@ class InertialFirmware:
         t = self.cpu.after_cycles(t, 16 * spb)
         adc_status = adc.spi_transfer(t, bytes([adc_regs.COMMS_READ | Reg.ADC_STATUS, 0]))[1]
         t = self.cpu.after_cycles(t, cfg.set_overhead_machine_cycles)
+        self.cpu.hold_until(t_body, t, "rdy")  # reads, mode write, status and frame building
         self._send_set(t, adc_status)
 
     def _latest_conversion(self, channel: int) -> int:
@@ -321,6 +383,7 @@ class InertialFirmware:
 
     def _send_set(self, t_ps: int, adc_status: int) -> None:
         cfg = self.cfg
+        chs = cfg.channels
         flags = self._flags_next
         self._flags_next = FrameFlags(0)
         if cfg.sync_mode == "single":
@@ -333,7 +396,7 @@ class InertialFirmware:
             sequence=self.sequence & 0xFFFF,
             set_index=self._set_in_cycle,
             cycle=self.cycle,
-            ax=self._codes[0], ay=self._codes[1], az=self._codes[2], yaw_rate=self._codes[3],
+            ax=self._codes[chs[0]], ay=self._codes[chs[1]], az=self._codes[chs[2]], yaw_rate=self._codes[chs[3]],
             adc_status=adc_status,
             flags=flags,
         )
@@ -344,7 +407,7 @@ class InertialFirmware:
             sequence=self.sequence,
             frame=frame,
             begin_ps=self._set_begin_ps,
-            centroids_ps=tuple(self._centroids[ch] for ch in ADC_CHANNELS),  # type: ignore[arg-type]
+            centroids_ps=tuple(self._centroids[ch] for ch in cfg.channels),  # type: ignore[arg-type]
             cycle_start_ps=self._anchor_ps,
             frame_write_ps=t_ps,
             frame_end_ps=frame_end,
@@ -364,7 +427,8 @@ class InertialFirmware:
     def _begin_cycle_late(self, t_start_ps: int, t_now_ps: int) -> None:
         """Rule 'finish': the new cycle's grid is the start's; set 0 begins now (late)."""
         self._new_cycle(t_start_ps)
-        self.kernel.schedule(max(t_now_ps, self.kernel.now), self._begin_set, max(t_now_ps, self.kernel.now))
+        t = max(t_now_ps, self.kernel.now)
+        self._schedule_live(t, self._begin_set, t, "rdy")
 
     def _after_set(self) -> None:
         cfg = self.cfg
@@ -392,7 +456,7 @@ class InertialFirmware:
         self._new_cycle(self.kernel.now)
         self._free_running = True
         start, _ = self.cpu.interrupt(self.kernel.now, 0, "timer")
-        self._begin_set(start)
+        self._begin_set(start, "timer")
 
 
 def nominal_window_offsets_ps(cfg: InertialFirmwareConfig, machine_hz: Fraction, mclk_hz: Fraction) -> tuple[int, ...]:
@@ -409,7 +473,7 @@ def nominal_window_offsets_ps(cfg: InertialFirmwareConfig, machine_hz: Fraction,
     total = sum(b - a for a, b in phases)
     centroid = sum(Fraction(a + b, 2) * (b - a) for a, b in phases) / total
     out = []
-    for c in range(len(ADC_CHANNELS)):
+    for c in range(len(cfg.channels)):
         t = spi + (Fraction(1, 2) + c * conv_cycles + centroid) / mclk_hz
         out.append(int(t * 10**12))
     return tuple(out)

@@ -144,14 +144,38 @@ class Cpu:
             stats.max_latency_ps = latency
         return start, end
 
+    def hold_until(self, start_ps: int, end_ps: int, name: str) -> int:
+        """The IRQ handler ``name``, whose body began at ``start_ps``, keeps the CPU until
+        ``end_ps``: work timed as it ran (bit-banged SPI, whose length the handler knows
+        only when it is done). The time from where the CPU's booked handlers end (the
+        handler's own entry and fixed cycles) to ``end_ps`` is booked as IRQ time: it
+        counts in the load and delays every request that comes before it ends. Returns
+        the cycles booked."""
+        begin = max(start_ps, self.busy_until_ps)
+        if end_ps <= begin:
+            return 0
+        cycles = self.edge_at_or_after(end_ps) - self.edge_at_or_after(begin)
+        bisect.insort(self._irq_busy, (begin, end_ps))
+        self.busy_until_ps = end_ps
+        if self.task_busy_until_ps > begin:
+            self.task_busy_until_ps += end_ps - begin
+        self.busy_cycles += cycles
+        stats = self.handlers.get(name)
+        if stats is None:
+            stats = self.handlers[name] = HandlerStats()
+        stats.cycles += cycles
+        return cycles
+
     def interrupt_many(self, times_ps: list[int], cycles: int, name: str) -> list[int]:
         """:meth:`interrupt` for each request time in order (the bytes of a message, one
         receive handler each); returns the handlers' body starts. Same results, one call."""
         if self.entry_jitter_cycles or cycles < 0:
             return [self.interrupt(t, cycles, name)[0] for t in times_ps]
         clock = self.clock
-        cycles_at = clock.cycles_at
-        time_of_cycle = clock.time_of_cycle
+        crystal = getattr(clock, "crystal", clock)
+        mul, div = (clock._mul, clock._div) if crystal is not clock else (1, 1)
+        unit = crystal.unit
+        unit_div = unit * div
         entry = self.irq_entry_cycles
         busy = self._irq_busy
         free_from = self._irq_free_from
@@ -161,22 +185,48 @@ class Cpu:
         stats = self.handlers.get(name)
         if stats is None:
             stats = self.handlers[name] = HandlerStats()
+        # the crystal segment of the last request, for its conversions inlined
+        # (cycles_at and time_of_cycle of the clock, exactly: see QuartzClock.segment_at)
+        seg_t0 = seg_t1 = 0
+        P = R = T = P_next = 0
+        time_of_cycle = clock.time_of_cycle
+        busy_until = self.busy_until_ps
+        task_until = self.task_busy_until_ps
+        stats_lat = stats.max_latency_ps
+        last_begin = busy[-1][0] if busy else -1
+        append = busy.append
         for t in times_ps:
-            begin = free_from(t) if busy else t
-            c0 = (cycles_at(begin - 1) + 1 if begin > 0 else 0) + entry
-            start = time_of_cycle(c0)
-            end = time_of_cycle(c0 + cycles)
-            insort(busy, (begin, end))
-            if end > self.busy_until_ps:
-                self.busy_until_ps = end
-            if self.task_busy_until_ps > t:
-                self.task_busy_until_ps += end - begin
+            if t >= busy_until:
+                begin = t
+            else:
+                begin = free_from(t)
+            x = begin - 1
+            if not seg_t0 <= x < seg_t1:
+                P, R, T, P_next = crystal.segment_at(max(x, 0))
+                seg_t0, seg_t1 = T, T + crystal.segment_ps
+            c0 = (((P + R * (x - T)) * mul) // unit_div + 1 if begin > 0 else 0) + entry
+            target = -((-c0 * unit_div) // mul)
+            start = T - ((P - target) // R) if P <= target < P_next else time_of_cycle(c0)
+            target = -((-(c0 + cycles) * unit_div) // mul)
+            end = T - ((P - target) // R) if P <= target < P_next else time_of_cycle(c0 + cycles)
+            if begin > last_begin:  # after every interval known: insort() would append
+                append((begin, end))
+                last_begin = begin
+            else:
+                insort(busy, (begin, end))
+            if end > busy_until:
+                busy_until = end
+            if task_until > t:
+                task_until += end - begin
             lat = start - t
             if lat > max_lat:
                 max_lat = lat
-            if lat > stats.max_latency_ps:
-                stats.max_latency_ps = lat
+            if lat > stats_lat:
+                stats_lat = lat
             starts.append(start)
+        self.busy_until_ps = busy_until
+        self.task_busy_until_ps = task_until
+        stats.max_latency_ps = stats_lat
         if len(busy) > 4096:
             del busy[:2048]
         n = len(times_ps)

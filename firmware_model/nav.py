@@ -51,6 +51,11 @@ from protocol import nmea
 from protocol.inertial import FRAME_LENGTH, START_CHAR, FrameFlags, InertialFrameDecoder, SampleSetFrame
 
 SYNC_MODES = ("per-pps", "single", "pps-timestamp")
+# Sequence plausibility (sets): a set may be this many sets further ahead than the time since
+# the previous one accounts for, or this many behind (a duplicate), before its sequence
+# number is taken for a jump (a resynchronisation), not for lost or repeated sets.
+SEQUENCE_SLACK_CYCLES = 2
+PPS_EPOCHS_KEPT = 600  # GPS seconds of captured PPS remembered for matching fixes (10 min)
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,7 @@ class NavCounters:
     fixes_unmatched: int = 0
     commands: int = 0
     timer_wraps: int = 0
+    sequence_jumps: int = 0  # sets whose sequence number was implausibly far off: resynchronised
     rejections: dict[str, int] = field(default_factory=dict)
 
 
@@ -216,8 +222,12 @@ class NavFirmware:
         self._cycle_number: int | None = None
         self._cycle_seq0 = 0
         self._last_seq: int | None = None
+        self._last_seq_ticks = 0  # timer count (unwrapped) at the last accepted set's handler
         self._seq_unwrapped = -1
+        # the GPS seconds whose PPS was captured, for matching fixes to a PPS: the last
+        # PPS_EPOCHS_KEPT of them (a fix refers to its own second, a run may last a week)
         self._pps_epochs: set[int] = set()
+        self._pps_epoch_order: deque[int] = deque()
         self._pending_fix: dict[str, object] = {}
         self.n_t_ticks = round(config.set_period_ps * timer.nominal_tick_hz / PS_PER_S)
         self.mode_changes = 0
@@ -240,7 +250,11 @@ class NavFirmware:
         start, _end = self.cpu.interrupt(t_ps, self.cfg.pps_handler_cycles, "pps", fiq=True)
         epoch = self.timebase.epoch_for(unwrapped)
         self.timebase.add(epoch, unwrapped)
-        self._pps_epochs.add(epoch)
+        if epoch not in self._pps_epochs:
+            self._pps_epochs.add(epoch)
+            self._pps_epoch_order.append(epoch)
+            if len(self._pps_epoch_order) > PPS_EPOCHS_KEPT:
+                self._pps_epochs.discard(self._pps_epoch_order.popleft())
         self.counters.pps_captured += 1
         send = self.mode in ("per-pps", "pps-timestamp") or (self.mode == "single" and not self._single_started)
         if send:
@@ -254,16 +268,16 @@ class NavFirmware:
 
     # ------------------------------------------------------------------ inertial frames
 
+    # Two ways bytes reach the firmware: one interrupt emptying the FIFO at its trigger
+    # level (every byte read by that handler), or a message's bytes each read by a handler
+    # of its own (trigger level 1, handed over in one batch). Both then decode the same
+    # way; they differ in how the CPU is charged and so in each message's handler time.
+
     def _link_interrupt(self, t_ps: int, kind: str) -> None:
         n = len(self.link_rx.fifo)
         cfg = self.cfg
         start, _ = self.cpu.interrupt(t_ps, cfg.uart_rx_handler_cycles + cfg.uart_rx_cycles_per_byte * n, "uart1")
-        data = bytes(b for _, b, _ in self.link_rx.read_all())
-        before = self.decoder.frames_crc_failed
-        frames = self.decoder.feed(data)
-        self.counters.frames_crc_failed += self.decoder.frames_crc_failed - before
-        for frame in frames:
-            self._frame(frame, start)
+        self._link_bytes(bytes(b for _, b, _ in self.link_rx.read_all()), [start])
 
     def _handler_starts(self, items: list[tuple[int, int, int]], name: str) -> list[int]:
         """One receive interrupt per byte (trigger level 1), each at its byte's arrival."""
@@ -273,27 +287,34 @@ class NavFirmware:
 
     def _link_batch(self, items: list[tuple[int, int, int]]) -> None:
         """UART1: a message's bytes, each read by its own handler; frames decoded as they complete."""
-        starts = self._handler_starts(items, "uart1")
+        self._link_bytes(bytes(b for _, b, _ in items), self._handler_starts(items, "uart1"))
+
+    def _link_bytes(self, data: bytes, starts: list[int]) -> None:
+        """Decode link bytes; each frame is handled at the start of the handler that read
+        its last byte: ``starts[k]`` read byte k of ``data`` (one start: all of them)."""
         base = self.decoder.bytes_received
         before = self.decoder.frames_crc_failed
-        located = self.decoder.feed_located(bytes(b for _, b, _ in items))
+        located = self.decoder.feed_located(data)
         self.counters.frames_crc_failed += self.decoder.frames_crc_failed - before
-        n = len(items)
+        n = len(starts)
         for loc in located:
             last = loc.offset + FRAME_LENGTH - 1 - base
             self._frame(loc.frame, starts[min(max(last, 0), n - 1)])
 
     def _gps_batch(self, items: list[tuple[int, int, int]]) -> None:
         """UART0: a sentence's bytes; each sentence is handled when its last byte is read."""
-        starts = self._handler_starts(items, "uart0")
+        self._gps_bytes(bytes(b for _, b, _ in items), self._handler_starts(items, "uart0"))
+
+    def _gps_bytes(self, data: bytes, starts: list[int]) -> None:
+        """Parse NMEA bytes (the parser's work a background task from the last read on);
+        each sentence is handled at the start of the handler that read its last byte."""
         base = self.nmea.position
-        data = bytes(b for _, b, _ in items)
         self.cpu.task(starts[-1], self.cfg.nmea_cycles_per_byte * len(data), "nmea")
         records = self.nmea.feed(data)
         c = self.counters
         c.nmea_rejected = sum(self.nmea.rejected.values())
         c.rejections = dict(self.nmea.rejected)
-        n = len(items)
+        n = len(starts)
         for rec in records:
             c.nmea_accepted += 1
             last = rec.offset + len(rec.raw) - 1 - base
@@ -303,7 +324,9 @@ class NavFirmware:
         cfg = self.cfg
         c = self.counters
         self.cpu.task(t_handler_ps, cfg.frame_handler_cycles, "frame")
+        ticks = self.timer.ticks_at(t_handler_ps)
         # sequence bookkeeping (16-bit, unwrapped here)
+        jump = False
         if self._last_seq is None:
             self._seq_unwrapped = frame.sequence
         else:
@@ -311,12 +334,27 @@ class NavFirmware:
             if gap == 0:
                 c.sets_duplicated += 1
                 return
-            if gap > 32768:  # an old frame again
-                c.sets_duplicated += 1
-                return
-            c.sets_lost += gap - 1
+            slack = SEQUENCE_SLACK_CYCLES * cfg.sets_per_cycle
+            if gap > 32768:  # behind: an old frame again, unless implausibly far behind
+                if 65536 - gap <= slack:
+                    c.sets_duplicated += 1
+                    return
+                jump = True
+            else:
+                # at most one set per period since the last one, plus the slack
+                plausible = max(0, ticks - self._last_seq_ticks) // self.n_t_ticks + slack
+                jump = gap > plausible
+            if jump:
+                # a resynchronisation (a restarted or misbehaving sender): no sets are
+                # counted lost, and the set is timed as the first of a fresh cycle
+                # (_assign_base), not extrapolated along the sequence numbers
+                c.sequence_jumps += 1
+                self._resynchronise(gap)
+            else:
+                c.sets_lost += gap - 1
             self._seq_unwrapped += gap
         self._last_seq = frame.sequence
+        self._last_seq_ticks = ticks
         c.sets_received += 1
         seq = self._seq_unwrapped
         base = self._assign_base(frame, seq, t_handler_ps)
@@ -327,6 +365,17 @@ class NavFirmware:
         record = AssignedSet(seq, frame, assigned, t_handler_ps, self.mode)
         for listener in self.on_set:
             listener(record)
+
+    def _resynchronise(self, gap: int) -> None:
+        """A sequence jump of ``gap`` (mod 2^16): the sequence-based time anchors are shifted
+        so that the jumped set counts as the next one (the unwrapped sequence still follows
+        the frames' numbers), and per-PPS timing starts a fresh cycle on it."""
+        slip = gap - 1
+        self._cycle_seq0 += slip
+        self._cycle_number = None
+        if self._single_anchor is not None and self._single_anchor[1] >= 0:
+            c0, s0 = self._single_anchor
+            self._single_anchor = (c0, s0 + slip)
 
     def _assign_base(self, frame: SampleSetFrame, seq: int, t_handler_ps: int) -> int | None:
         cfg = self.cfg
@@ -403,15 +452,7 @@ class NavFirmware:
         n = len(self.gps_rx.fifo)
         cfg = self.cfg
         start, _ = self.cpu.interrupt(t_ps, cfg.uart_rx_handler_cycles + cfg.uart_rx_cycles_per_byte * n, "uart0")
-        data = bytes(b for _, b, _ in self.gps_rx.read_all())
-        self.cpu.task(start, cfg.nmea_cycles_per_byte * len(data), "nmea")
-        records = self.nmea.feed(data)
-        c = self.counters
-        c.nmea_rejected = sum(self.nmea.rejected.values())
-        c.rejections = dict(self.nmea.rejected)
-        for rec in records:
-            c.nmea_accepted += 1
-            self._sentence(rec.sentence, start)
+        self._gps_bytes(bytes(b for _, b, _ in self.gps_rx.read_all()), [start])
 
     def _epoch_of(self, utc_text_seconds: float | None, day: dt.date | None) -> int | None:
         if utc_text_seconds is None:

@@ -5,7 +5,11 @@ sensors' true errors; the filter estimates them): the AD7739 code of the forward
 accelerometer channel to m/s² (offset binary on ±1.25 V, Vdd/5 per g at the nominal
 3.3 V) and the yaw-rate channel to rad/s (offset binary on ±2.5 V, 12.5 mV/(°/s)). The
 set's time is its assigned time (channel 0); the step is the difference to the previous
-set (the nominal 100 ms for the first).
+set (the nominal 100 ms for the first). A set not after the previous one is skipped;
+one more than the filter's ``max_gap_s`` before it means the sets' time base went back
+(the navigation firmware resynchronised on a misnumbered sender): the filter restarts on
+it (``time_base_restarts``) rather than skip every set until its time passes the old one.
+A step across more than ``max_gap_s`` forward restarts the filter too (NavigationEkf).
 
 The fixed-point filter (the one the firmware runs) and its float64 shadow get the same
 calls. Fixes are fused when valid, tied to a captured PPS, and outside every
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from firmware_model.ekf import GpsFix, NavEstimate, ShadowedEkf
-from firmware_model.ekf_model import EkfConfig
+from firmware_model.ekf_model import EkfConfig, QFormats
 from firmware_model.mcu import Cpu
 from firmware_model.nav import AssignedSet, NavFix
 
@@ -52,18 +56,27 @@ class NominalWarmup:
 
 @dataclass(frozen=True)
 class SensorScaling:
-    """The firmware's nominal conversion of AD7739 codes to physical units."""
+    """The firmware's nominal conversion of AD7739 codes to physical units.
+
+    The ranges are the channels' full scales at the nominal 2.5 V reference; a bipolar
+    range codes 0 V as 0x800000 (offset binary), a unipolar one as 0 (straight binary)."""
 
     accel_range_v: float = 1.25
     accel_v_per_g: float = 3.3 / 5
     gyro_range_v: float = 2.5
     gyro_v_per_dps: float = 0.0125
+    accel_bipolar: bool = True
+    gyro_bipolar: bool = True
 
     def accel_mps2(self, code: int) -> float:
-        return (code - CODE_ZERO) / CODE_ZERO * self.accel_range_v / self.accel_v_per_g * G0
+        if self.accel_bipolar:
+            return (code - CODE_ZERO) / CODE_ZERO * self.accel_range_v / self.accel_v_per_g * G0
+        return code / (2 * CODE_ZERO) * self.accel_range_v / self.accel_v_per_g * G0
 
     def gyro_rps(self, code: int) -> float:
-        return math.radians((code - CODE_ZERO) / CODE_ZERO * self.gyro_range_v / self.gyro_v_per_dps)
+        if self.gyro_bipolar:
+            return math.radians((code - CODE_ZERO) / CODE_ZERO * self.gyro_range_v / self.gyro_v_per_dps)
+        return math.radians(code / (2 * CODE_ZERO) * self.gyro_range_v / self.gyro_v_per_dps)
 
 
 class FilterTask:
@@ -78,8 +91,9 @@ class FilterTask:
         scaling: SensorScaling = SensorScaling(),
         set_period_s: float = 0.1,
         reading_rule: Literal["trapezoid", "end"] = "trapezoid",
+        formats: QFormats | None = None,
     ) -> None:
-        self.ekf = ShadowedEkf(config)
+        self.ekf = ShadowedEkf(config, formats)
         self.cpu = cpu
         self.scaling = scaling
         self.outages = [(float(a), float(b)) for a, b in measurement_outages_s]
@@ -91,6 +105,7 @@ class FilterTask:
         self.fixes_used = 0
         self.fixes_ignored_outage = 0
         self.fixes_ignored_unmatched = 0
+        self.time_base_restarts = 0
         self.on_step: list[Callable[[AssignedSet, NavEstimate, NavEstimate], None]] = []
         self.max_diff = {"position_m": 0.0, "speed_mps": 0.0, "course_rad": 0.0}
 
@@ -102,7 +117,13 @@ class FilterTask:
         t = rec.assigned_ps[0] / 10**12
         dt = self.set_period_s if self._last_t is None else t - self._last_t
         if dt <= 0:
-            return
+            if dt >= -self.ekf.fixed.max_gap_s:
+                return
+            # the time base went back (far): start over on this set
+            self.ekf.restart()
+            self.time_base_restarts += 1
+            self._last_readings = None
+            dt = self.set_period_s
         self._last_t = t
         f = rec.frame
         accel = self.scaling.accel_mps2(f.ax)

@@ -25,6 +25,23 @@ from protocol import nmea
 
 DEAD_RECKONING_AFTER_S = 2.5  # no fix fused for this long: the solution is dead reckoning
 
+#: the UART2 driver's transmit ring buffer, bytes [P: a common size for an LPC2148 driver]:
+#: a message that does not fit behind what is still queued is dropped whole (counted in
+#: ``messages_dropped``), so a host that floods commands cannot grow the queue without end
+TX_RING_BYTES = 4096
+
+MAX_NMEA_SPEED_MPS = 999.999 * nmea.KNOT_MPS  # what RMC's speed field prints
+
+_I32 = (-(2**31), 2**31 - 1)
+_U32 = (0, 2**32 - 1)
+
+
+def _saturate(x: float, bounds: tuple[int, int]) -> int:
+    """``round(x)`` held within the field's range, as the firmware's conversion saturates
+    (a position thousands of km from the origin, a speed no vehicle reaches)."""
+    lo, hi = bounds
+    return max(lo, min(hi, round(x)))
+
 _SYNC = {"per-pps": hp.SyncMode.PER_PPS, "single": hp.SyncMode.SINGLE, "pps-timestamp": hp.SyncMode.PPS_TIMESTAMP}
 
 
@@ -59,6 +76,9 @@ class HostPort:
         self.command_id = 0
         self.bytes_sent = 0
         self.messages_sent = 0
+        self.messages_dropped = 0
+        self.bytes_dropped = 0
+        self._char_ps = tx.fmt.bits_per_frame * 10**12 / float(tx.baud.nominal_baud)
         self._sets = 0
 
     @property
@@ -70,7 +90,13 @@ class HostPort:
         return self.fmt in ("nmea", "both")
 
     def send(self, t_ps: int, data: bytes) -> None:
-        self.tx.write_burst(data, at_ps=max(t_ps, self.tx.kernel.now))
+        at = max(t_ps, self.tx.kernel.now)
+        queued_ps = max(0, self.tx.last_end_ps - at)
+        if (queued_ps + len(data) * self._char_ps) > TX_RING_BYTES * self._char_ps:
+            self.messages_dropped += 1
+            self.bytes_dropped += len(data)
+            return
+        self.tx.write_burst(data, at_ps=at)
         self.bytes_sent += len(data)
         self.messages_sent += 1
         self.cpu.task(t_ps, self.cycles_per_byte * len(data), "host")
@@ -108,12 +134,16 @@ class HostPort:
         est = flt.ekf.fixed.estimate()
         mode = self.mode(t_s)
         lat, lon, _ = ned_to_geodetic(est.north_m, est.east_m, 0.0, self.origin)
+        # a filter led thousands of km away (fixes fed in through gps-in) still reports: the
+        # flat-earth conversion can pass a pole, so latitude is held to +-90 and longitude wrapped
+        lat = max(-90.0, min(90.0, lat))
+        lon = (lon + 180.0) % 360.0 - 180.0
         if self.binary:
             cov = est.covariance
             msg = hp.NavSolution(
                 gps_time_ps=t_ps,
-                north_mm=round(est.north_m * 1000), east_mm=round(est.east_m * 1000),
-                speed_mps_e4=round(est.speed_mps * 1e4),
+                north_mm=_saturate(est.north_m * 1000, _I32), east_mm=_saturate(est.east_m * 1000, _I32),
+                speed_mps_e4=_saturate(est.speed_mps * 1e4, _I32),
                 course_bam32=hp.rad_to_bam32(est.course_rad),
                 latitude_deg_e9=round(lat * 1e9), longitude_deg_e9=round(lon * 1e9),
                 mode=mode,
@@ -129,7 +159,7 @@ class HostPort:
             sod = utc.hour * 3600 + utc.minute * 60 + utc.second + utc.microsecond / 1e6
             sod = math.floor(sod * 100) / 100
             dr = mode == hp.NavMode.DEAD_RECKONING
-            speed = max(0.0, est.speed_mps)
+            speed = max(0.0, min(MAX_NMEA_SPEED_MPS, est.speed_mps))
             course = math.degrees(est.course_rad) % 360.0
             data = nmea.encode_gga(sod, lat, lon, quality=6 if dr else 1, satellites=0 if dr else 8,
                                    hdop=1.0, altitude_m=self.origin.alt_m, geoid_separation_m=0.0, talker="GN")
@@ -148,9 +178,9 @@ class HostPort:
             arrival_time_ps=fix.arrival_ps,
             latitude_deg_e9=round(fix.lat_deg * 1e9), longitude_deg_e9=round(fix.lon_deg * 1e9),
             altitude_mm=round(self.origin.alt_m * 1000),
-            speed_mps_e4=round((fix.speed_mps or 0.0) * 1e4),
+            speed_mps_e4=_saturate((fix.speed_mps or 0.0) * 1e4, _U32),
             course_bam32=hp.rad_to_bam32(math.radians(fix.course_deg or 0.0)),
-            hdop_e2=min(0xFFFF, round((fix.hdop or 0.0) * 100)),
+            hdop_e2=_saturate((fix.hdop or 0.0) * 100, (0, 0xFFFF)),
             fix_quality=min(255, fix.quality or 0), satellites=min(255, fix.satellites or 0),
             matched_pps=fix.epoch_ps is not None,
             flags=(hp.GpsFixFlags.HAS_ALTITUDE if fix.quality else hp.GpsFixFlags.NONE)

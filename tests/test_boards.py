@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from emulator.bench import Bench
@@ -169,3 +170,170 @@ def test_on_the_arc_yaw_rate_and_lateral_acceleration_are_v2_over_r():
         assert ay_g * 9.80665 == pytest.approx(v * v / r, abs=4 * 0.75e-3 * 9.80665)
         checked += 1
     assert checked > 20
+
+
+@pytest.mark.parametrize("rdyfn", [1, 0])
+def test_inertial_cpu_load_is_the_handlers_bit_banged_spi_counted_from_the_configuration(rdyfn):
+    """Every machine cycle the inertial firmware spends, from its configuration: per start,
+    the start ISR (the first set's 16-bit mode write overlaps its own cycles); per set, the
+    timer ISR's mode write (16 bits) or none for a cycle's first set, one RDY interrupt per
+    set (RDYFN = 1) or per channel (RDYFN = 0, each reading the 8-bit status first: 16
+    bits), four 32-bit data reads, the idle-mode write and status read (16 bits each) and
+    the set overhead; one TX interrupt per frame byte; a fixed entry per interrupt."""
+    from protocol.inertial import FRAME_LENGTH
+
+    entry = 6
+    b = build(["run.duration_s=5", "ekf.enabled=false", "host.enabled=false", "sync.mode=per-pps",
+               f"adc.rdyfn={rdyfn}", f"inertial_board.irq_entry_min_machine_cycles={entry}",
+               f"inertial_board.irq_entry_max_machine_cycles={entry}"], "sync_drift")
+    b.start()
+    b.run()
+    b.finish(b.duration_ps)
+    ib, fw = b.scenario.inertial_board, b.inertial
+    spb = ib.spi_machine_cycles_per_bit
+    sets, starts = fw.sequence, fw.starts_received
+    assert sets == 50 and starts == 5 and b.nav.counters.sets_lost == 0
+    rdy_calls = sets * (1 if rdyfn else 4)
+    expected = {
+        "serial": (starts, starts * max(ib.start_isr_machine_cycles, 16 * spb)),
+        "timer": (sets - starts, (sets - starts) * 16 * spb),
+        "rdy": (rdy_calls, (0 if rdyfn else rdy_calls * 16 * spb)
+                + sets * (4 * 32 * spb + 2 * 16 * spb + ib.set_overhead_machine_cycles)),
+    }
+    got = {name: (h.calls, h.cycles) for name, h in fw.cpu.handlers.items()}
+    assert got == expected
+    interrupts = starts + (sets - starts) + rdy_calls
+    total = sum(c for _, c in expected.values()) + interrupts * entry + sets * FRAME_LENGTH * ib.tx_isr_machine_cycles
+    assert fw.cpu.busy_cycles == total
+    # a load of about 1.5 % (RDYFN = 1) at 921.6 k machine cycles per second
+    assert fw.cpu.load_percent(b.duration_ps) == pytest.approx(100 * total / (5 * 11_059_200 / 12), rel=1e-3)
+
+
+def test_the_sensor_keys_reach_the_parts_and_the_firmware():
+    """full_scale_g, cross_axis_pct, null_v and range_dps set the modelled parts; the firmware
+    scales by the full scale it wired; the couplings come from a stream of their own, so the
+    same seed gives the same couplings and the gyro (untouched by them) the same codes."""
+    base = ["run.duration_s=2", "ekf.enabled=true", "host.enabled=false"]
+    plain = build(base)
+    b = build(base + ["sensors.accelerometer.full_scale_g=6", "sensors.accelerometer.cross_axis_pct=2",
+                      "sensors.gyro.null_v=2.52", "sensors.gyro.range_dps=75"])
+    acc, gyr = b.front_end.accelerometer, b.front_end.gyro
+    assert acc.full_scale_g == 6 and acc.sensitivity_v_per_g == pytest.approx(3.3 / 15)
+    assert (gyr.null_v, gyr.range_dps) == (2.52, 75.0)
+    assert b.filter.scaling.accel_v_per_g == pytest.approx(3.3 / 15)
+    assert plain.filter.scaling.accel_v_per_g == pytest.approx(3.3 / 5)
+    x = np.array(acc.cross_axis)
+    off = x[~np.eye(3, dtype=bool)]
+    assert np.all(np.diag(x) == 0) and np.all(np.abs(off) <= 0.02) and np.all(off != 0)
+    assert np.array_equal(x, np.array(build(base + ["sensors.accelerometer.cross_axis_pct=2"]).front_end.accelerometer.cross_axis))
+    assert not np.any(np.array(plain.front_end.accelerometer.cross_axis))
+
+    coupled = _frame_codes(build(base + ["sensors.accelerometer.cross_axis_pct=2"]))
+    alone = _frame_codes(build(base))
+    assert len(coupled) == len(alone) == 20
+    assert [c[3] for c in coupled] == [c[3] for c in alone]  # the gyro's noise did not move
+    assert [c[:3] for c in coupled] != [c[:3] for c in alone]
+
+
+def _frame_codes(bench: Bench) -> list[tuple[int, int, int, int]]:
+    frames = []
+    bench.inertial.on_set = (lambda orig: (lambda rec: (frames.append(rec.frame), orig(rec))))(bench.inertial.on_set)
+    bench.start()
+    bench.run()
+    bench.finish(bench.duration_ps)
+    return [(f.ax, f.ay, f.az, f.yaw_rate) for f in frames]
+
+
+def test_adc_channels_and_inputs_wire_the_signals():
+    """The same four signals on channels 1, 3, 5, 6 give the same codes as on 0..3 (same
+    conversion times, same noise draws); swapping two inputs swaps what a channel measures."""
+    base = ["run.duration_s=2", "ekf.enabled=false", "host.enabled=false"]
+    usual = _frame_codes(build(base))
+    moved = _frame_codes(build(base + ["adc.channels=[1, 3, 5, 6]"]))
+    assert len(usual) == 20 and moved == usual
+    swapped = build(base + ['adc.inputs=["accel-y", "accel-x", "accel-z", "gyro"]'])
+    from emulator.bench import adc_wiring, make_front_end
+    from emulator.sim.rng import RandomStreams
+
+    streams = RandomStreams(swapped.scenario.run.seed)
+    fe = make_front_end(swapped.scenario, swapped.trajectory, streams.stream("sensors"), streams.stream("sensors.cross_axis"))
+    wired = adc_wiring(swapped.scenario, swapped.front_end)
+    t0, t1 = 3 * PS_PER_S, 3 * PS_PER_S + 10**9
+    assert wired(0, t0, t1) == fe.mean_input_v(1, t0, t1)  # channel 0 reads the y axis
+    assert wired(7, t0, t1) == 0.0  # a channel wired to nothing
+    assert adc_wiring(build(base).scenario, fe) == fe.mean_input_v  # the usual wiring is the front-end itself
+
+
+@pytest.mark.parametrize("rdyfn", [1, 0])
+def test_own_mode_knows_the_reads_of_either_rdyfn(rdyfn):
+    """The pps-timestamp mode dates a set from its frame's arrival less the nominal time
+    from the set's start to there, which includes the SPI reads after the last conversion:
+    all four data registers with RDYFN = 1, the status and one register with RDYFN = 0
+    (80 SPI bits, 0.35 ms apart). Either way it is no worse than per-PPS plus 20 us."""
+    errs = {}
+    for mode in ("per-pps", "pps-timestamp"):
+        r = run_scenario("sync_drift", ["run.duration_s=30", "ekf.enabled=false", "host.enabled=false",
+                                        f"sync.mode={mode}", f"adc.rdyfn={rdyfn}"])
+        errs[mode] = r.summary["sync"]["error_us"]["max_abs"]
+    assert errs["pps-timestamp"] <= errs["per-pps"] + 20
+
+
+def test_the_firmware_scales_codes_by_the_ranges_and_full_scale_it_was_built_for():
+    """The navigation firmware's code -> unit conversion follows the scenario's wiring:
+    a code of +1 g on the ax channel reads 1 g back on every range, bipolar (offset
+    binary) or unipolar (straight binary), and the gyro likewise."""
+    from emulator.bench import firmware_scaling
+
+    g0 = 9.80665
+    for ranges, fs in ((["bipolar-1.25"] * 3 + ["bipolar-2.5"], 2), (["bipolar-2.5"] * 4, 6),
+                       (["unipolar-2.5"] * 3 + ["bipolar-1.25"], 2)):
+        b = build([f"adc.ranges={ranges!r}".replace("'", '"'), f"sensors.accelerometer.full_scale_g={fs}"])
+        sc = firmware_scaling(b.scenario)
+        ax_fs, yaw_fs = {"bipolar-1.25": 1.25, "bipolar-2.5": 2.5, "unipolar-2.5": 2.5}[ranges[0]], \
+            {"bipolar-1.25": 1.25, "bipolar-2.5": 2.5}[ranges[3]]
+        v_1g = 3.3 / (5 if fs == 2 else 15)
+        bipolar = ranges[0].startswith("bipolar")
+        code = round((1 << 23) * (1 + v_1g / ax_fs)) if bipolar else round((1 << 24) * v_1g / ax_fs)
+        assert sc.accel_mps2(code) == pytest.approx(g0, rel=1e-6)
+        code_10dps = round((1 << 23) * (1 + 10 * 0.0125 / yaw_fs))
+        assert math.degrees(sc.gyro_rps(code_10dps)) == pytest.approx(10.0, rel=1e-5)
+
+
+def test_with_the_accelerometers_on_the_2_5_v_range_the_filter_estimates_the_same_scale():
+    """adc.ranges reaches the firmware: on the +-2.5 V range the codes halve and the
+    firmware doubles them back, so the filter's accelerometer scale estimate (a2, 0.98
+    after 200 s on the bundled wiring) is the same; a firmware built for +-1.25 V would
+    read half the acceleration and its filter would have to learn a scale near 2."""
+    def scales(extra):
+        b = build(["run.duration_s=200", *extra])
+        b.start()
+        b.run()
+        b.finish(b.duration_ps)
+        est = b.filter.ekf.fixed.estimate()
+        named = dict(zip(est.state_names, (float(v) for v in est.state)))
+        return named["a2"], named["g2"]
+
+    a2, g2 = scales([])
+    a2_wide, g2_wide = scales(['adc.ranges=["bipolar-2.5", "bipolar-2.5", "bipolar-2.5", "bipolar-2.5"]'])
+    assert a2 == pytest.approx(1.0, abs=0.05)
+    assert a2_wide == pytest.approx(a2, abs=0.01) and g2_wide == pytest.approx(g2, abs=0.01)
+
+
+def test_the_exponential_models_prior_comes_from_the_ekf_keys():
+    """ekf.warmup_* set the drift the 12-state filter expects: amplitudes (and their sigma,
+    a quarter of them) and time constants; the defaults are NominalWarmup's."""
+    from emulator.bench import ekf_config
+    from firmware_model.nav_ekf import NominalWarmup
+
+    nominal = NominalWarmup()
+    default = ekf_config(load_scenario("stadium_paper", ["ekf.model=exponential"]))
+    assert default.accel_exp_amp0_mps2 == nominal.accel_c1_mps2 and default.gyro_exp_amp0_rps == nominal.gyro_c1_rps
+    assert (default.accel_exp_time_const_s, default.gyro_exp_time_const_s) == (nominal.accel_tau_s, nominal.gyro_tau_s)
+    cfg = ekf_config(load_scenario("stadium_paper", [
+        "ekf.model=exponential", "ekf.warmup_accel_c1_mg=3", "ekf.warmup_accel_tau_s=120",
+        "ekf.warmup_gyro_c1_dps=-0.4", "ekf.warmup_gyro_tau_s=900"]))
+    assert cfg.accel_exp_amp0_mps2 == pytest.approx(3e-3 * 9.80665)
+    assert cfg.init_accel_exp_amp_sigma_mps2 == pytest.approx(0.75e-3 * 9.80665)
+    assert cfg.gyro_exp_amp0_rps == pytest.approx(math.radians(-0.4))
+    assert cfg.init_gyro_exp_amp_sigma_rps == pytest.approx(math.radians(0.1))
+    assert (cfg.accel_exp_time_const_s, cfg.gyro_exp_time_const_s) == (120.0, 900.0)

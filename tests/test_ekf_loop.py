@@ -365,3 +365,17 @@ def test_urban_tunnel_and_cold_start_run_clean(tmp_path: Path) -> None:
     assert [(o["start_s"], o["end_s"]) for o in urban["outages"]] == [(60.0, 100.0), (200.0, 240.0), (440.0, 500.0)]
     assert all(2.0 < o["max_position_error_m"] < 30.0 for o in urban["outages"]), urban["outages"]
     assert cold["position_error_m"]["max"] < 5.0
+
+
+def test_the_covariance_word_format_comes_from_the_scenario():
+    """ekf.covariance_frac_bits reaches the fixed-point filter: at the default 30 bits the
+    fixed filter follows its float64 shadow to millimetres; at 16 the rounding of the
+    covariance words makes the two part by metres, as the 16-bit variant does in the EKF
+    tests (4.3 m by 120 s here)."""
+    diffs = {}
+    for bits in (30, 16):
+        r = run_scenario("stadium_paper", ["run.duration_s=120", f"ekf.covariance_frac_bits={bits}"])
+        assert r.summary["ekf"]["saturations"] == 0
+        diffs[bits] = r.summary["ekf"]["fixed_vs_float"]["max_position_diff_m"]
+    assert diffs[30] < 0.01
+    assert diffs[16] > 0.5

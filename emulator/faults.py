@@ -573,8 +573,10 @@ class _Glitches:
         self._next(self.inj.start_ps)
 
     def _next(self, after_ps: int) -> None:
-        gap = int(round(float(self.rng.exponential(1.0 / self.rate_hz)) * PS_PER_S))
-        t = after_ps + max(1, gap)
+        gap_ps = _poisson_gap_ps(self.rng, self.rate_hz, self.inj.end_ps - after_ps)
+        if gap_ps is None:
+            return
+        t = after_ps + gap_ps
         if t >= self.inj.end_ps:
             return
         w = max(1, self.width(self.rng))
@@ -601,8 +603,24 @@ class _Glitches:
         return [f for f in recent[i:j] if f[1] > t0]
 
 
+def _poisson_gap_ps(rng: Any, rate_per_s: float, left_ps: int) -> int | None:
+    """The next gap of a Poisson process of ``rate_per_s``, in ps (at least 1), or None when
+    it reaches past the ``left_ps`` that are left (a rate of 1e-300/s draws gaps no integer
+    holds: none of them falls in the run)."""
+    gap_s = float(rng.exponential(1.0 / rate_per_s))
+    if not gap_s * PS_PER_S < left_ps:  # also inf and nan
+        return None
+    return max(1, int(round(gap_s * PS_PER_S)))
+
+
 def _force(kernel: Any, wire: Wire, s: int, e: int, level: int) -> None:
-    """Force ``level`` on (s, e] now and take it off the wire once it is over."""
+    """Force ``level`` on (s, e] now and take it off the wire once it is over.
+
+    A level that an earlier one (an unplugged cable under a noise burst) holds the whole
+    of changes nothing and is left off: the receiver, seeing a quiet line, would decode
+    nothing past it, so it could not be released, and the overrides would pile up."""
+    if wire.masks(s, e):
+        return
     wire.force_level(s, e, level)
     delay = RELEASE_AFTER_TRACED_PS if wire.listeners else RELEASE_AFTER_PS
     kernel.schedule(e + delay, _release, kernel, wire, s, e, level)
@@ -1196,8 +1214,10 @@ class _HostGarbageFault(_HostFault):
         super().install()
 
     def _next(self, after_ps: int) -> None:
-        gap = int(round(float(self.rng.exponential(1.0 / self.fault.rate_bytes_per_s)) * PS_PER_S))
-        t = after_ps + max(1, gap)
+        gap_ps = _poisson_gap_ps(self.rng, self.fault.rate_bytes_per_s, self.end_ps - after_ps)
+        if gap_ps is None:
+            return
+        t = after_ps + gap_ps
         if t < self.end_ps:
             self.kernel.schedule(t, self._send)
 

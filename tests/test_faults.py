@@ -572,7 +572,7 @@ def test_forced_levels_release_and_mask() -> None:
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 2000), st.integers(1, 300), st.integers(0, 1)), max_size=40),
+@given(st.lists(st.tuples(st.integers(0, 2000), st.integers(1, 300), st.integers(0, 1)), max_size=120),
        st.lists(st.integers(0, 2400), min_size=1, max_size=30))
 def test_forced_level_lookup_agrees_with_a_linear_scan(ovs: list[tuple[int, int, int]], times: list[int]) -> None:
     """The bisected lookup (many overrides) finds what the documented rule says: the first
@@ -591,6 +591,47 @@ def test_forced_level_lookup_agrees_with_a_linear_scan(ovs: list[tuple[int, int,
         assert wire._forced_at(t) == expected
         assert wire.level(t) == (1 if expected is None else expected)
         assert wire._covered(t, t + 5) == any(s <= t and t + 5 <= e for s, e, _ in ref)
+        assert wire.masks(t, t + 5) == any(s < t and t + 5 <= e for s, e, _ in ref)
+        # the first fall after t: the first instant c > t of all override edges with level 1 at
+        # c and 0 just after (no frames on this wire), found by checking every edge
+        edges = sorted({x for s, e, _ in ref for x in (s, e) if x > t})
+        fall = next((c for c in edges if wire.level(c) == 1 and wire.level(c + 1) == 0), None)
+        assert wire.next_falling_edge_after(t) == fall
+
+
+def test_a_burst_under_an_unplugged_cable_leaves_the_line_quiet_and_the_overrides_few() -> None:
+    """Noise on a line whose cable is pulled (burst 1.05-2.5 s, unplug 1.8-2.6 s, both on the
+    start-character line) changes nothing there: the line reads mark throughout the unplug,
+    and the burst's pulses under it are left off the wire rather than piling up (each
+    one the receiver, decoding nothing, could never release: the run once took minutes)."""
+    raw: dict[str, Any] = {"run": {"duration_s": 3.0}}
+    raw["faults"] = [
+        dict(kind="burst", start_s=1.05, end_s=2.5, direction="both"),
+        dict(kind="unplug", start_s=1.8, end_s=2.6, direction="nav-to-inertial"),
+    ]
+    bench = Bench(load_scenario(raw))
+    apply_faults(bench)
+    wire = bench.down_wire
+    probes: list[tuple[int, int, int]] = []  # (t, overrides on the wire, level)
+
+    def probe(t: int) -> None:
+        probes.append((t, len(wire.overrides), wire.level(t)))
+        if t + PS_PER_MS < bench.duration_ps:
+            bench.kernel.schedule(t + PS_PER_MS, probe, t + PS_PER_MS)
+
+    bench.kernel.schedule(PS_PER_MS, probe, PS_PER_MS)
+    bench.start()
+    bench.run()
+    under = [p for p in probes if int(1.8 * PS_PER_S) < p[0] <= int(2.5 * PS_PER_S)]
+    assert len(under) == 700 and all(level == 1 for _, _, level in under)
+    burst_only = [p for p in probes if int(1.1 * PS_PER_S) < p[0] <= int(1.8 * PS_PER_S)]
+    assert any(level == 0 for _, _, level in burst_only)  # the burst did reach the line before
+    # the burst's pulses (57600 / 20 = 2880 a second) each stay on the wire about 40 ms
+    # (installed 20 ms ahead, released 20 ms after): some 115 at a time; piled up under
+    # the unplug they would pass 2000 by its end
+    most = max(n for _, n, _ in probes)
+    assert most <= 2 * 2880 * 0.040, most
+    assert max(n for t, n, _ in under if t > int(2.4 * PS_PER_S)) <= 2 * 2880 * 0.040
 
 
 # --------------------------------------------------------------------------- fuzzing: scenarios through the CLI
@@ -773,3 +814,17 @@ def test_scenario_loader_on_random_bytes_raises_only_scenario_errors(data: bytes
             load_scenario(path)
         except ScenarioError as err:
             assert "\n" not in str(err) and str(path) in str(err)
+
+
+@pytest.mark.parametrize("fault", [
+    dict(kind="idle-noise", start_s=0.0, end_s=2.0, rate_hz=1e-300),
+    dict(kind="host-garbage", start_s=0.0, end_s=2.0, rate_bytes_per_s=1e-300),
+    dict(kind="idle-noise", start_s=1.0, end_s=1.0, rate_hz=1e-300),
+], ids=["idle-noise", "host-garbage", "zero-length"])
+def test_a_vanishing_poisson_rate_injects_nothing_and_runs(fault: dict) -> None:
+    """1e-300 events a second: a gap no integer holds (it overflowed to infinity); none falls in the run."""
+    from emulator.run import run_scenario
+
+    s = run_scenario({"run": {"duration_s": 2.0}, "faults": [fault]}).summary
+    assert s["status"] == "complete"
+    assert s["faults"][0]["injected"] in (0, False)

@@ -156,9 +156,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
             old[sig] = signal.signal(sig, on_signal)
         result = server.run(stop=lambda: bool(caught))
     finally:
-        for signum, handler in old.items():
-            signal.signal(signum, handler)
-        server.close()
+        try:
+            server.close()  # under our handlers still: a second signal must not cut the clean-up short
+        finally:
+            for signum, handler in old.items():
+                # stopping on a signal: more of them (a repeated Ctrl-C, an impatient
+                # supervisor) change nothing now, and must not turn exit 143 into a kill
+                signal.signal(signum, signal.SIG_IGN if caught else handler)
     if not args.quiet:
         r = result.report
         print(f"{out}: {result.status}, {result.elapsed_ps / 1e12:g} s simulated in {r.wall_s:.2f} s at "

@@ -53,6 +53,18 @@ def read_exactly(fd_read: Callable[[int], bytes], n: int, timeout_s: float = 5.0
     return out
 
 
+def nonblocking_reader(fd: int) -> Callable[[int], bytes]:
+    """read(n) on a non-blocking descriptor: what is there, b"" when nothing is."""
+
+    def read(n: int) -> bytes:
+        try:
+            return os.read(fd, n)
+        except BlockingIOError:
+            return b""
+
+    return read
+
+
 @pytest.fixture
 def endpoint(tmp_path: Path):
     warnings: list[str] = []
@@ -165,12 +177,7 @@ def test_a_reconnecting_client_gets_no_stale_backlog(endpoint: PtyEndpoint) -> N
         poll_until(lambda: endpoint.clients == 1, step=endpoint.poll)
         endpoint.write(b"fresh")
 
-        def read(n: int) -> bytes:
-            try:
-                return os.read(fd, n)
-            except BlockingIOError:
-                return b""
-
+        read = nonblocking_reader(fd)
         assert read_exactly(read, 5) == b"fresh"
         assert read_exactly(read, 1, timeout_s=0.05) == b""  # and nothing after it
     finally:
@@ -328,3 +335,38 @@ def test_stop_ends_the_run_at_the_kernels_time() -> None:
 def test_bad_pacing_settings_are_refused(kwargs: dict, message: str) -> None:
     with pytest.raises(ServeConfigError, match=message):
         PacedRunner(Kernel(), **kwargs)
+
+
+def test_two_clients_opening_back_to_back_are_two(endpoint: PtyEndpoint) -> None:
+    """inotify merges the second IN_OPEN into the first while unread: counted from the
+    events alone they were one client, and the second's close left the first unserved."""
+    flags = os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK
+    a = os.open(endpoint.link, flags)
+    b = os.open(endpoint.link, flags)  # no poll in between
+    try:
+        poll_until(lambda: endpoint.clients == 2, step=endpoint.poll)
+        os.close(b)
+        b = -1
+        poll_until(lambda: endpoint.clients == 1, step=endpoint.poll)
+        assert endpoint.attached and endpoint.write(b"still here") == len(b"still here")
+
+        read = nonblocking_reader(a)
+        assert read_exactly(read, 10) == b"still here"
+    finally:
+        os.close(a)
+        if b >= 0:
+            os.close(b)
+
+
+def test_two_clients_closing_back_to_back_leave_none(endpoint: PtyEndpoint) -> None:
+    """The closes merged into one event: counted from the events alone one client stayed,
+    output went on queueing, and the next client read a backlog."""
+    flags = os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK
+    a = os.open(endpoint.link, flags)
+    poll_until(lambda: endpoint.clients == 1, step=endpoint.poll)
+    b = os.open(endpoint.link, flags)
+    poll_until(lambda: endpoint.clients == 2, step=endpoint.poll)
+    os.close(a)
+    os.close(b)
+    poll_until(lambda: endpoint.clients == 0, step=endpoint.poll)
+    assert endpoint.write(b"nobody") == 0

@@ -609,3 +609,29 @@ def test_the_server_refuses_what_it_cannot_serve(tmp_path: Path) -> None:
     with pytest.raises(ServeConfigError, match=r"^pty.x: 921600 baud is above what a client transmitter models \(at most 460800 baud\)$"):
         ideal_transmitter(Kernel(), 921600, FrameFormat(), Wire("w"), "pty.x")
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)], ids=["TERM", "INT"])
+def test_a_storm_of_signals_still_exits_with_the_signals_code_and_removes_the_links(tmp_path, sig, code):
+    """A signal every 2 ms once the ptys are up (a repeated Ctrl-C, an impatient supervisor):
+    serve exits with 130/143, not killed by the signal, and leaves no symlink behind."""
+    links = {ep: tmp_path / f"link-{ep}" for ep in ("host", "gps-in", "inertial")}
+    args = ["--speed", "5", "--duration", "100", "--no-plots", "--quiet", "--out", str(tmp_path / "out")]
+    for ep, link in links.items():
+        args += ["--pty", f"{ep}={link}"]
+    proc = serve_process(tmp_path, *args)
+    deadline = time.monotonic() + 30
+    while not all(link.is_symlink() for link in links.values()):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.05)
+    time.sleep(1.0)
+    while proc.poll() is None and time.monotonic() < deadline + 30:
+        try:
+            proc.send_signal(sig)
+        except ProcessLookupError:
+            break
+        time.sleep(0.002)
+    proc.wait(timeout=30)
+    assert proc.returncode == code
+    assert [str(link) for link in links.values() if link.is_symlink()] == []
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["status"] == "interrupted"

@@ -12,7 +12,8 @@ open ``/dev/ttyUSB0``. Contract:
 * The emulator keeps its own slave descriptor open for the whole run, so a client may
   close and reopen the port as often as it likes; the pty never hangs up under it.
 * Clients are counted with inotify (``IN_OPEN`` / ``IN_CLOSE_*`` on the slave device,
-  Linux). With no client attached, output is dropped, never queued: the next client
+  Linux) as the signal that something changed, and from ``/proc/*/fd`` (who holds the
+  slave open) for how many: inotify merges back-to-back identical events. With no client attached, output is dropped, never queued: the next client
   must not read a backlog of stale messages. When the first client comes and when the
   last one goes, the slave's input queue is flushed (``tcflush(TCIFLUSH)``) for the
   same reason. Where inotify is
@@ -122,6 +123,34 @@ class _Inotify:
 
     def close(self) -> None:
         os.close(self.fd)
+
+
+def _slave_holders(slave_path: str, own: int) -> tuple[int | None, bool]:
+    """(descriptors open on ``slave_path`` in every process, less ``own`` of ours; whether
+    every process's descriptors could be read), from ``/proc/*/fd`` (Linux); (None, False)
+    where there is no /proc. A process of another user whose descriptors this one may not
+    read makes the count a lower bound."""
+    try:
+        pids = [p for p in os.listdir("/proc") if p.isdigit()]
+    except OSError:
+        return None, False
+    count, complete = 0, True
+    for pid in pids:
+        base = f"/proc/{pid}/fd"
+        try:
+            fds = os.listdir(base)
+        except FileNotFoundError:
+            continue  # gone meanwhile
+        except OSError:
+            complete = False
+            continue
+        for fd in fds:
+            try:
+                if os.readlink(f"{base}/{fd}") == slave_path:
+                    count += 1
+            except OSError:
+                pass
+    return max(0, count - own), complete
 
 
 class PtyEndpoint:
@@ -278,7 +307,14 @@ class PtyEndpoint:
                 before = self.clients or 0
                 self.client_opens += opens
                 now = max(0, before + opens - closes)
-                self.clients = 1 if overflow and now == 0 else now
+                now = 1 if overflow and now == 0 else now
+                # inotify merges an event with an identical one still unread (two clients
+                # opening back to back are one IN_OPEN): the events only say that something
+                # changed; who holds the slave now is read from /proc where it can be
+                seen, complete = _slave_holders(self.slave_path or "", own=1)
+                if seen is not None:
+                    now = seen if complete else max(seen, now)
+                self.clients = now
                 if (before == 0) != (self.clients == 0):
                     # A new client must not read what was queued before it came, and bytes
                     # left unread by a client that went away are stale for the next one.

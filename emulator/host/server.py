@@ -44,7 +44,7 @@ from emulator.host.pacing import PacedRunner, PacingReport
 from emulator.host.pty import DEFAULT_PTY_MODE, PtyEndpoint, Warn, stderr_warning
 from emulator.hw.uart import BaudGenerator, FrameFormat, UartTransmitter, Wire
 from emulator.outputs.timeseries import TimeSeries
-from emulator.run import OUTPUT_MARKER, build_summary, write_json
+from emulator.run import build_summary, prepare_output_dir, write_json
 from emulator.scenario import write_resolved
 from emulator.schema import Scenario
 from emulator.sim.clock import QuartzClock
@@ -92,9 +92,13 @@ def endpoint_info(scenario: Scenario, name: str) -> EndpointInfo:
     return EndpointInfo(name, int(s.link.baud), ENDPOINTS[name], "start character 0x53 out, protocol.inertial frames in")
 
 
-def ideal_transmitter(kernel: Kernel, baud: int, fmt: FrameFormat, wire: Wire, name: str) -> UartTransmitter:
-    """A transmitter on an ideal clock at exactly ``baud``: a pty client's end of a wire."""
+def ideal_transmitter(kernel: Kernel, baud: int, fmt: FrameFormat, wire: Wire, name: str,
+                      crystals: list[QuartzClock] | None = None) -> UartTransmitter:
+    """A transmitter on an ideal clock at exactly ``baud``: a pty client's end of a wire
+    (its clock joins ``crystals``, a bench's list of clocks that forget old segments)."""
     clock = QuartzClock(f"{name}.clock", _CLIENT_UART_HZ)
+    if crystals is not None:
+        crystals.append(clock)
     cycles_per_tick = Fraction(_CLIENT_UART_HZ, 16 * baud)
     if cycles_per_tick < 1:
         raise ServeConfigError(f"{name}: {baud} baud is above what a client transmitter models "
@@ -116,14 +120,15 @@ def detach_inertial(bench: Bench) -> UartTransmitter:
     fmt = bench.inertial_tx.fmt
     baud = int(bench.scenario.link.baud)
     bench.notes.append("serve: the inertial board was played by a pty client (no sync truth)")
-    return ideal_transmitter(bench.kernel, baud, fmt, bench.up_wire, "pty.inertial.tx")
+    return ideal_transmitter(bench.kernel, baud, fmt, bench.up_wire, "pty.inertial.tx", bench.crystals)
 
 
 def replace_gps_nmea(bench: Bench) -> UartTransmitter:
     """Silence the emulated receiver's NMEA (its PPS goes on); returns the client's transmitter."""
     bench.gps.cfg = dataclasses.replace(bench.gps.cfg, emit_nmea=False)
     bench.notes.append("serve: the GPS receiver's NMEA came from a pty client (PPS emulated)")
-    return ideal_transmitter(bench.kernel, int(bench.scenario.gps.baud), FrameFormat(), bench.gps_wire, "pty.gps-in.tx")
+    return ideal_transmitter(bench.kernel, int(bench.scenario.gps.baud), FrameFormat(), bench.gps_wire, "pty.gps-in.tx",
+                             bench.crystals)
 
 
 def _discarder(ep: PtyEndpoint) -> Callable[[], object]:
@@ -214,8 +219,10 @@ class Server:
         runner.add_housekeeping(self._flush_series)
 
     def _flush_series(self) -> None:
-        if self._series is not None and self.bench.kernel.now >= self._next_flush_ps:
-            self._series.flush()
+        if self.bench.kernel.now >= self._next_flush_ps:
+            if self._series is not None:
+                self._series.flush()
+            self.bench.forget_clock_history(self.bench.kernel.now)  # a long session stays flat
             self._next_flush_ps = self.bench.kernel.now + PS_PER_S
 
     # ------------------------------------------------------------------ life cycle
@@ -246,8 +253,7 @@ class Server:
             self._started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
             if self.out_dir is not None:
                 out = self.out_dir
-                out.mkdir(parents=True, exist_ok=True)
-                (out / OUTPUT_MARKER).write_text("insfil output directory\n", encoding="ascii")
+                prepare_output_dir(out)
                 write_resolved(self.scenario, out / "scenario.resolved.toml")
                 if self.scenario.run.timeseries:
                     self._series = TimeSeries(out / "timeseries", self.scenario.run.timeseries_decimation)

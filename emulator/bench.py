@@ -24,7 +24,7 @@ import numpy as np
 from emulator.faults import apply_faults
 from emulator.hw import sensors as sensors_mod
 from emulator.hw import vehicle as veh
-from emulator.hw.ad7739 import AD7739
+from emulator.hw.ad7739 import AD7739, RANGE_FULL_SCALE_AT_2V5
 from emulator.hw.gps import GpsConfig, GpsFix, GpsReceiver
 from emulator.hw.lines import DigitalLine
 from emulator.hw.serial_port import Serial8051, Uart16550
@@ -36,9 +36,9 @@ from emulator.sim.rng import RandomStreams
 from emulator.sim.time import PS_PER_MS, PS_PER_S, PS_PER_US, seconds
 from firmware_model.inertial import InertialFirmware, InertialFirmwareConfig, SetRecord, nominal_window_offsets_ps
 from firmware_model.mcu import CaptureTimer, Cpu
-from firmware_model.ekf_model import EkfConfig
+from firmware_model.ekf_model import EkfConfig, QFormats
 from firmware_model.nav import AssignedSet, NavFirmware, NavFirmwareConfig, NavFix
-from firmware_model.nav_ekf import FilterTask
+from firmware_model.nav_ekf import FilterTask, SensorScaling
 from firmware_model.nav_host import HostPort
 
 GPS_UART_HZ = 1_843_200  # the receiver's UART clock (a TCXO); divides to every NMEA baud
@@ -50,6 +50,12 @@ ADC_RANGE_BITS = {
 
 
 # --------------------------------------------------------------------------- building blocks
+
+
+#: seconds of clock history kept (conversions reach back a few seconds at most: a frame's
+#: start, a PPS capture, the last second's time series)
+CLOCK_HISTORY_S = 300
+CLOCK_FORGET_EVERY_S = 60  # how often (simulated s) the crystals drop what is older
 
 
 def make_clock(name: str, cfg, board_temperature: TemperatureProfile, rng: np.random.Generator) -> QuartzClock:
@@ -120,9 +126,21 @@ def make_trajectory(s: Scenario) -> veh.Trajectory:
     return veh.trajectory_from_segments(segs, start_course_rad=math.radians(v.heading_deg))
 
 
-def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Generator) -> sensors_mod.InertialFrontEnd:
+def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Generator,
+                   cross_axis_rng: np.random.Generator | None = None) -> sensors_mod.InertialFrontEnd:
+    """The sensors as the scenario's [sensors] tables give them (the truth the filter estimates).
+
+    ``cross_axis_rng`` draws this part's cross-axis couplings, each uniform within
+    ± ``sensors.accelerometer.cross_axis_pct`` (a stream of its own, so the noise is the
+    same whatever the coupling)."""
     a = s.sensors.accelerometer
     g = s.sensors.gyro
+    cross = None
+    if a.cross_axis_pct > 0:
+        if cross_axis_rng is None:
+            raise ValueError("cross_axis_pct > 0 needs a random stream for the couplings")
+        u = cross_axis_rng.uniform(-1.0, 1.0, size=(3, 3)) * (a.cross_axis_pct / 100.0)
+        cross = tuple(tuple(0.0 if i == j else float(u[i, j]) for j in range(3)) for i in range(3))
     accel = sensors_mod.LIS3L02AS4(
         vdd_v=a.vdd_v,
         bias_g=tuple(b * 1e-3 + a.warmup_c2_mg * 1e-3 for b in a.bias_mg),
@@ -134,14 +152,8 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
         load_c_f=1.0 / (2 * math.pi * 110e3 * a.bandwidth_hz),
         warmup_tau_s=a.warmup_tau_s,
         warmup_c1_g=(a.warmup_c1_mg * 1e-3,) * 3,
-    ) if "warmup_c1_g" in sensors_mod.LIS3L02AS4.__dataclass_fields__ else sensors_mod.LIS3L02AS4(
-        vdd_v=a.vdd_v,
-        bias_g=tuple(b * 1e-3 + a.warmup_c2_mg * 1e-3 for b in a.bias_mg),
-        scale_error=tuple(e * 1e-6 for e in a.scale_error_ppm),
-        noise_density_g_per_rthz=a.noise_ug_per_rthz * 1e-6,
-        reference_temp_c=a.reference_c,
-        load_c_f=1.0 / (2 * math.pi * 110e3 * a.bandwidth_hz),
-        warmup_tau_s=a.warmup_tau_s,
+        full_scale_g=a.full_scale_g,
+        **({"cross_axis": cross} if cross is not None else {}),
     )
     gyro_kwargs = dict(
         sensitivity_v_per_dps=g.sensitivity_mv_per_dps * 1e-3,
@@ -155,11 +167,10 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
         turn_on_sigma_dps=g.turn_on_sigma_dps,
         warmup_tau_s=g.warmup_tau_s,
         mounting="+z" if g.mounting_sign > 0 else "-z",
+        warmup_c1_dps=g.warmup_c1_dps,
+        null_v=g.null_v,
+        range_dps=g.range_dps,
     )
-    fields = sensors_mod.ADXRS150.__dataclass_fields__
-    for name, value in (("warmup_c1_dps", g.warmup_c1_dps),):
-        if name in fields:
-            gyro_kwargs[name] = value
     gyro = sensors_mod.ADXRS150(**gyro_kwargs)
     mis = s.vehicle.misalignment_deg
     roll, pitch, yaw = (tuple(mis) + (0.0, 0.0, 0.0))[:3]  # the schema's order: roll, pitch, yaw
@@ -170,6 +181,40 @@ def make_front_end(s: Scenario, trajectory: veh.Trajectory, rng: np.random.Gener
         temperature=board_temperature(s),
     )
     return sensors_mod.InertialFrontEnd(trajectory, rng, accelerometer=accel, gyro=gyro, installation=install)
+
+
+def firmware_scaling(s: Scenario) -> SensorScaling:
+    """How the navigation firmware turns codes into units: built for the board as the
+    scenario wires it (the FS pin's nominal Vdd/5 or Vdd/15 per g at 3.3 V, the ranges of
+    the channels carried as ax and yaw rate), at nominal values (not the parts' errors,
+    which are the truth the filter estimates)."""
+    a = s.adc
+    ax_fs, ax_bipolar = RANGE_FULL_SCALE_AT_2V5[ADC_RANGE_BITS[a.ranges[0]]]
+    yaw_fs, yaw_bipolar = RANGE_FULL_SCALE_AT_2V5[ADC_RANGE_BITS[a.ranges[3]]]
+    return SensorScaling(
+        accel_range_v=ax_fs, accel_v_per_g=3.3 / (5 if s.sensors.accelerometer.full_scale_g == 2 else 15),
+        gyro_range_v=yaw_fs, accel_bipolar=ax_bipolar, gyro_bipolar=yaw_bipolar,
+    )
+
+
+#: adc.inputs names: the front-end's signal on each
+ADC_INPUT_SIGNALS = {"accel-x": 0, "accel-y": 1, "accel-z": 2, "gyro": 3, "gyro-temperature": 4}
+
+
+def adc_wiring(s: Scenario, front_end: sensors_mod.InertialFrontEnd) -> Callable[[int, int, int], float]:
+    """What each AD7739 channel measures: channel ``adc.channels[k]`` reads the signal
+    ``adc.inputs[k]``; a channel wired to nothing reads 0 V. The bundled wiring (channel n
+    reads signal n) is the front-end itself."""
+    wiring = {ch: ADC_INPUT_SIGNALS[name] for ch, name in zip(s.adc.channels, s.adc.inputs)}
+    if all(ch == sig for ch, sig in wiring.items()):
+        return front_end.mean_input_v
+    mean = front_end.mean_input_v
+
+    def wired(channel: int, t_start_ps: int, t_end_ps: int) -> float:
+        signal = wiring.get(channel)
+        return 0.0 if signal is None else mean(signal, t_start_ps, t_end_ps)
+
+    return wired
 
 
 def gps_config(s: Scenario) -> GpsConfig:
@@ -193,21 +238,19 @@ def ekf_config(s: Scenario) -> EkfConfig:
     Only [ekf] keys reach the filter: the firmware cannot know the sensors' true errors
     (the [sensors] tables are the truth). R_θ is the constant ``sigma_course_deg`` (the
     emulated receiver's course noise does not grow when slow); ``v_min_mps`` is the speed
-    below which the course is not fused. The exponential model's prior is the nominal
-    warm-up of :class:`firmware_model.nav_ekf.NominalWarmup` (HARDWARE.md mid-values),
-    or the [ekf] keys ``warmup_accel_c1_mg``, ``warmup_accel_tau_s``, ``warmup_gyro_c1_dps``,
-    ``warmup_gyro_tau_s`` where the schema has them.
+    below which the course is not fused. The exponential model's prior is the warm-up the
+    firmware is built to expect: the [ekf] keys ``warmup_accel_c1_mg``,
+    ``warmup_accel_tau_s``, ``warmup_gyro_c1_dps``, ``warmup_gyro_tau_s``, whose defaults
+    are :class:`firmware_model.nav_ekf.NominalWarmup`'s (HARDWARE.md mid-values).
     """
     from firmware_model.nav_ekf import NominalWarmup
 
     e = s.ekf
     nominal = NominalWarmup()
-    acc_c1 = getattr(e, "warmup_accel_c1_mg", None)
-    acc_c1_mps2 = nominal.accel_c1_mps2 if acc_c1 is None else acc_c1 * 1e-3 * 9.80665
-    acc_tau = getattr(e, "warmup_accel_tau_s", None) or nominal.accel_tau_s
-    gyro_c1 = getattr(e, "warmup_gyro_c1_dps", None)
-    gyro_c1_rps = nominal.gyro_c1_rps if gyro_c1 is None else math.radians(gyro_c1)
-    gyro_tau = getattr(e, "warmup_gyro_tau_s", None) or nominal.gyro_tau_s
+    acc_c1_mps2 = e.warmup_accel_c1_mg * 1e-3 * 9.80665
+    acc_tau = e.warmup_accel_tau_s
+    gyro_c1_rps = math.radians(e.warmup_gyro_c1_dps)
+    gyro_tau = e.warmup_gyro_tau_s
     frac = nominal.amplitude_sigma_fraction
     floor = min(1.0, max(e.v_min_mps, 0.1))
     return EkfConfig(
@@ -315,6 +358,34 @@ class SyncMetric:
                 del self.truth[k]
 
 
+def ekf_states(model: str) -> int:
+    """The state vector's length for ``ekf.model``: 8 (bias-scale) or 12 (exponential)."""
+    return 8 if model == "bias-scale" else 12
+
+
+def _round_or_none(x: float | None, digits: int) -> float | None:
+    return None if x is None else round(x, digits)
+
+
+def disabled_ekf_summary(scenario: Scenario) -> dict:
+    """summary.json's ``ekf`` block for a run with ``ekf.enabled = false``: every contract key,
+    the figures null (there is no filter to measure), the counts 0."""
+    return {
+        "enabled": False,
+        "model": scenario.ekf.model,
+        "states": ekf_states(scenario.ekf.model),
+        "initialised_at_s": None,
+        "position_error_m": {"rms": None, "max": None},
+        "outage": None,
+        "outages": [],
+        "fixed_vs_float": {"max_position_diff_m": None, "max_speed_diff_mps": None, "max_course_diff_deg": None},
+        "saturations": 0,
+        "cycles_per_step": {"mean": None, "max": None},
+        "cpu_load_percent": 0.0,
+        "fixes_fused": 0,
+    }
+
+
 class EkfMetrics:
     """The fixed-point filter's error against the truth, and over each outage."""
 
@@ -324,7 +395,8 @@ class EkfMetrics:
         self.pos = RunningStats()
         self.step_listeners: list[Callable[..., None]] = []
         spans = [tuple(o) for o in s.ekf.measurement_outages] + [tuple(o) for o in s.gps.outages]
-        self.outages = [{"start_s": float(a), "end_s": float(b), "max": 0.0, "at_end": None} for a, b in sorted(spans)]
+        self.outages = [{"start_s": float(a), "end_s": float(b), "max": None, "at_end": None} for a, b in sorted(spans)]
+        self.first_step_s: float | None = None
         assert bench.filter is not None
         bench.filter.on_step.append(self._step)
 
@@ -333,9 +405,11 @@ class EkfMetrics:
         truth = self.bench.trajectory.state_at(t)
         err = math.hypot(fixed.north_m - truth.north_m, fixed.east_m - truth.east_m)
         self.pos.add(err)
+        if self.first_step_s is None:
+            self.first_step_s = t
         for o in self.outages:
             if o["start_s"] <= t <= o["end_s"]:
-                if err > o["max"]:
+                if o["max"] is None or err > o["max"]:
                     o["max"] = err
                 o["at_end"] = err
         for listener in self.step_listeners:
@@ -347,16 +421,15 @@ class EkfMetrics:
         assert flt is not None
         fixed = flt.ekf.fixed
         st = fixed.stats
-        n = max(1, st.time_updates)
-        mean_cycles = st.time_update_cycles_total / n
+        stepped = self.pos.n > 0
         total_cycles = st.time_update_cycles_total + st.measurement_update_cycles_total
         cclk = float(b.cclk.nominal_hz)
         elapsed_s = elapsed_ps / PS_PER_S
         outages = [
             {
                 "start_s": round(o["start_s"], 6), "end_s": round(o["end_s"], 6),
-                "position_error_m_at_end": round(o["at_end"] or 0.0, 4),
-                "max_position_error_m": round(o["max"], 4),
+                "position_error_m_at_end": _round_or_none(o["at_end"], 4),
+                "max_position_error_m": _round_or_none(o["max"], 4),
             }
             for o in self.outages
         ]
@@ -365,17 +438,22 @@ class EkfMetrics:
         return {
             "enabled": True,
             "model": b.scenario.ekf.model,
-            "states": len(fixed.estimate().state_names) if fixed.initialised else (8 if b.scenario.ekf.model == "bias-scale" else 12),
-            "position_error_m": {"rms": round(self.pos.rms, 4), "max": round(self.pos.hi if self.pos.n else 0.0, 4)},
+            "states": len(fixed.estimate().state_names) if fixed.initialised else ekf_states(b.scenario.ekf.model),
+            "initialised_at_s": _round_or_none(self.first_step_s, 6),
+            "position_error_m": {"rms": round(self.pos.rms, 4) if stepped else None,
+                                 "max": round(self.pos.hi, 4) if stepped else None},
             "outage": longest,
             "outages": outages,
             "fixed_vs_float": {
-                "max_position_diff_m": round(d["position_m"], 6),
-                "max_speed_diff_mps": round(d["speed_mps"], 6),
-                "max_course_diff_deg": round(math.degrees(d["course_rad"]), 6),
+                "max_position_diff_m": round(d["position_m"], 6) if stepped else None,
+                "max_speed_diff_mps": round(d["speed_mps"], 6) if stepped else None,
+                "max_course_diff_deg": round(math.degrees(d["course_rad"]), 6) if stepped else None,
             },
             "saturations": int(fixed.saturations),
-            "cycles_per_step": {"mean": round(mean_cycles, 1), "max": int(st.time_update_cycles_max)},
+            "cycles_per_step": {
+                "mean": round(st.time_update_cycles_total / st.time_updates, 1) if stepped and st.time_updates else None,
+                "max": int(st.time_update_cycles_max) if stepped and st.time_updates else None,
+            },
             "cpu_load_percent": round(100.0 * total_cycles / (cclk * elapsed_s), 4) if elapsed_s > 0 else 0.0,
             "fixes_fused": st.fixes_fused,
             "gate_rejections": sum(st.rejected.values()),
@@ -403,12 +481,16 @@ class Bench:
         self.pclk = self.cclk.derive("pclk", div=s.nav.pclk_divider)
         self.machine = self.inertial_xtal.derive("machine", div=s.inertial_board.clocks_per_machine_cycle)
         self.gps_uart_clock = QuartzClock("gps-uart", GPS_UART_HZ)
+        #: every crystal of the bench: end_of_second() makes them forget old segments
+        self.crystals: list[QuartzClock] = [self.nav_xtal, self.inertial_xtal, self.adc_xtal, self.gps_uart_clock]
+        self._clocks_forgotten_ps = 0
 
         # the world
         self.trajectory = make_trajectory(s)
         self.origin = veh.GeodeticOrigin(s.vehicle.origin_lat_deg, s.vehicle.origin_lon_deg, s.vehicle.origin_alt_m)
-        self.front_end = make_front_end(s, self.trajectory, streams.stream("sensors"))
-        self.adc = AD7739(self.adc_xtal, self.front_end.mean_input_v, streams.stream("adc"), s.adc.noise_uv_rms, s.adc.reference_v)
+        self.front_end = make_front_end(s, self.trajectory, streams.stream("sensors"),
+                                        streams.stream("sensors.cross_axis"))
+        self.adc = AD7739(self.adc_xtal, adc_wiring(s, self.front_end), streams.stream("adc"), s.adc.noise_uv_rms, s.adc.reference_v)
 
         fmt = FrameFormat(s.link.data_bits, s.link.parity, s.link.stop_bits)
         pclk_hz = float(self.pclk.nominal_hz)
@@ -469,7 +551,8 @@ class Bench:
             set_overhead_machine_cycles=ib.set_overhead_machine_cycles,
             tx_isr_machine_cycles=ib.tx_isr_machine_cycles,
             fw=s.adc.fw, chop=s.adc.chop, ranges=rng_bits[:4],  # type: ignore[arg-type]
-            rdyfn=1, clamp=s.adc.clamp, resolution_bits=s.adc.resolution_bits,
+            channels=tuple(s.adc.channels),  # type: ignore[arg-type]
+            rdyfn=s.adc.rdyfn, clamp=s.adc.clamp, resolution_bits=s.adc.resolution_bits,
         )
         self.inertial = InertialFirmware(
             k, self.machine, self.inertial_serial, self.inertial_tx, self.adc, self.inertial_cfg,
@@ -492,6 +575,8 @@ class Bench:
                 ekf_config(s), self.nav_cpu,
                 measurement_outages_s=tuple(tuple(o) for o in s.ekf.measurement_outages),
                 set_period_s=self.nav_cfg.set_period_ps / PS_PER_S,
+                formats=QFormats(q_cov=s.ekf.covariance_frac_bits),
+                scaling=firmware_scaling(s),
             )
             self.nav.on_set.append(self.filter.on_set)
             self.nav.on_fix.append(self.filter.on_fix)
@@ -508,6 +593,7 @@ class Bench:
             # host -> nav: the host PC's transmitter (an ideal clock) and UART2's receiver
             self.host_in_wire = Wire("host.commands", streams.stream("wire.host-in"))
             host_pc_clock = QuartzClock("host-pc", GPS_UART_HZ * 4)
+            self.crystals.append(host_pc_clock)
             self.host_pc_tx = UartTransmitter(
                 k, BaudGenerator(host_pc_clock, Fraction(GPS_UART_HZ * 4, 16 * s.host.baud), "host-pc"),
                 FrameFormat(), self.host_in_wire, "host-pc.tx")
@@ -567,7 +653,6 @@ class Bench:
         period = Fraction(self.inertial_cfg.set_period_machine_cycles) / machine_hz * PS_PER_S
         timer_entry = mean_entry_mc / machine_hz * PS_PER_S
         # pps-timestamp: from a set's first instruction to the nav receive handler of its last byte
-        from firmware_model.inertial import ADC_CHANNELS
         from emulator.hw.ad7739 import conversion_cycles
 
         cfg = self.inertial_cfg
@@ -575,11 +660,14 @@ class Bench:
         conv = Fraction(conversion_cycles(cfg.chop, cfg.fw)) / Fraction(self.adc_xtal.nominal_hz) * PS_PER_S
         width = 3 if cfg.resolution_bits == 24 else 2
         mc = Fraction(PS_PER_S) / machine_hz
+        # SPI bits after the last conversion: RDYFN = 1, every data register; RDYFN = 0, the
+        # status and the last channel's (the others were read while later ones converted)
+        reads_after_last = len(cfg.channels) * 8 * (1 + width) if cfg.rdyfn else 16 + 8 * (1 + width)
         inertial_part = (
             16 * spb * mc + Fraction(1, 2) / Fraction(self.adc_xtal.nominal_hz) * PS_PER_S
-            + len(ADC_CHANNELS) * conv
+            + len(cfg.channels) * conv
             + mean_entry_mc * mc
-            + (len(ADC_CHANNELS) * 8 * (1 + width) + 32) * spb * mc
+            + (reads_after_last + 32) * spb * mc
             + cfg.set_overhead_machine_cycles * mc
         )
         from protocol.inertial import FRAME_LENGTH
@@ -659,6 +747,15 @@ class Bench:
         """Called by the run loop at each simulated second (per-second time series)."""
         for listener in self.second_listeners:
             listener(t_ps)
+        self.forget_clock_history(t_ps)
+
+    def forget_clock_history(self, t_ps: int) -> None:
+        """Let every crystal drop its frequency segments older than CLOCK_HISTORY_S before
+        ``t_ps``: nothing converts times that old, and a day-long run's memory stays flat."""
+        if t_ps - self._clocks_forgotten_ps >= CLOCK_FORGET_EVERY_S * PS_PER_S:
+            self._clocks_forgotten_ps = t_ps
+            for xtal in self.crystals:
+                xtal.forget_before(t_ps - CLOCK_HISTORY_S * PS_PER_S)
 
     def finish(self, elapsed_ps: int) -> None:
         """Close the books at ``elapsed_ps``: frames still on the wire were not sent yet."""
@@ -744,9 +841,9 @@ class Bench:
 
             self.ekf_metrics.step_listeners.append(on_step)
 
-    def ekf_summary(self, elapsed_ps: int | None = None) -> dict | None:
+    def ekf_summary(self, elapsed_ps: int | None = None) -> dict:
         if self.ekf_metrics is None:
-            return None
+            return disabled_ekf_summary(self.scenario)
         return self.ekf_metrics.summary(self.duration_ps if elapsed_ps is None else elapsed_ps)
 
     def fault_summary(self) -> list:

@@ -8,7 +8,9 @@ what is allowed; no traceback); 1 internal error; 130 after SIGINT and 143 after
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -51,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="insfil",
         description="Firmware-in-the-loop emulator of a two-board GPS-aided INS (inertial board + ARM7 navigation board).",
+        epilog="With no COMMAND, 'insfil' is 'insfil run': the bundled stadium_paper scenario (600 s simulated), "
+               "outputs to runs/stadium_paper-<timestamp>/. 'insfil COMMAND --help' for each command.",
     )
     parser.add_argument("--version", action="version", version=f"insfil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -95,7 +99,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _load(args: argparse.Namespace, extra: Sequence[str] = ()):
     from emulator.scenario import load_scenario
 
-    return load_scenario(args.scenario, [*args.overrides, *extra], seed=args.seed)
+    try:
+        return load_scenario(args.scenario, [*args.overrides, *extra], seed=args.seed)
+    except ScenarioError as err:
+        # --duration S is applied as run.duration_s=S after the --set ones: say it was --duration
+        if (getattr(args, "duration", None) is not None and err.file == "--set" and err.key_path == "run.duration_s"
+                and f"run.duration_s={args.duration}" in extra):
+            err.file = "--duration"
+        raise
 
 
 def _check_out_dir(out: Path, force: bool) -> None:
@@ -105,6 +116,33 @@ def _check_out_dir(out: Path, force: bool) -> None:
         raise UsageError(f"--out {out}: exists and is not a directory")
     if out.is_dir() and any(out.iterdir()) and not (out / OUTPUT_MARKER).exists() and not force:
         raise UsageError(f"--out {out}: directory is not empty and is not an insfil output directory; use --force to write into it")
+    _check_creatable(out)
+
+
+def _check_creatable(out: Path) -> None:
+    """That ``out`` is a writable directory or can be made one, leaving nothing behind: the
+    directories missing are made and removed again (a later usage error must find the
+    file system as it was)."""
+    missing: list[Path] = []
+    p = out
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    made: list[Path] = []
+    try:
+        for d in reversed(missing):
+            d.mkdir()
+            made.append(d)
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise UsageError(f"--out {out}: the directory is not writable")
+    except OSError as exc:
+        raise UsageError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from None
+    finally:
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
 
 
 def _default_out(name: str) -> Path:
@@ -222,10 +260,17 @@ def cmd_nmea(args: argparse.Namespace) -> int:
         write_nmea_log(scenario, sys.stdout.buffer)
         sys.stdout.flush()
     else:
-        with open(args.out, "wb") as fh:
+        try:
+            fh = open(args.out, "wb")
+        except OSError as exc:
+            raise UsageError(f"--out {args.out}: cannot write the file: {exc.strerror or exc}") from None
+        with fh:
             write_nmea_log(scenario, fh)
     return EXIT_OK
 
+
+#: errors of the file system that a run cannot help: a full disk, a quota, a read-only or failing device
+_OUTPUT_FAILURES = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO})
 
 COMMANDS = {
     "run": cmd_run, "validate": cmd_validate, "list": cmd_list, "compare-sync": cmd_compare_sync,
@@ -255,6 +300,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if isinstance(exc, Interrupted):
             return 130 if exc.signum == 2 else 143
+        if isinstance(exc, OSError) and exc.errno in _OUTPUT_FAILURES:
+            # the machine, not insfil: one line, no traceback (what was written so far stays valid)
+            print(f"insfil: cannot write {exc.filename or 'the output'}: {exc.strerror}", file=sys.stderr)
+            return EXIT_INTERNAL
         import traceback
 
         traceback.print_exc()
@@ -263,4 +312,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # through the imported module, not __main__: its UsageError is the one serve and sweep raise
+    from emulator.cli import main as _main
+
+    raise SystemExit(_main())

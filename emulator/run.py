@@ -66,7 +66,7 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
     frames_sent = bench.frames_completed
     frames_received = c.sets_received
     adc_times = []
-    for ch in (0, 1, 2, 3):
+    for ch in bench.inertial_cfg.channels:
         mean = bench.adc.conversion_stats[ch].mean_ps
         adc_times.append(_r(mean / PS_PER_US, 4) if mean else 0.0)
     lat = bench.latency_us
@@ -77,7 +77,7 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
         "seed": s.run.seed,
         "duration_s": _r(elapsed_ps / PS_PER_S, 9),
         "events": bench.kernel.events_processed,
-        "notes": list(s.notes) + bench.notes,
+        "notes": list(s.notes) + bench.notes + _host_notes(bench),
         "link": {
             "baud_nav": _r(link_baud_nav, 3),
             "baud_inertial": _r(link_baud_inertial, 3),
@@ -148,6 +148,37 @@ class RunResult:
 Progress = Callable[[float, float, float], None]  # (simulated s, duration s, wall s)
 
 
+#: what a run writes, relative to its directory: a run into an earlier run's directory
+#: removes these first, so no file of the earlier run (an ekf.csv, a trace, captures the
+#: new run does not write) sits beside the new summary as if it were the new run's
+RUN_OUTPUTS = ("summary.json", "run_info.json", "scenario.resolved.toml", "trace.vcd",
+               "timeseries/*.csv", "plots/*.png", "captures/*.csv")
+
+
+def _host_notes(bench: Any) -> list[str]:
+    """A note when the host port dropped messages (its transmit ring was full)."""
+    port = getattr(bench, "host_port", None)
+    if port is None or not port.messages_dropped:
+        return []
+    from firmware_model.nav_host import TX_RING_BYTES
+
+    return [f"host: {port.messages_dropped} messages ({port.bytes_dropped} bytes) dropped: the UART2 "
+            f"transmit ring ({TX_RING_BYTES} bytes) was full"]
+
+
+def prepare_output_dir(out_dir: Path) -> None:
+    """Create ``out_dir`` and mark it an insfil output directory; if an earlier run wrote
+    there (the mark is present), remove that run's files (:data:`RUN_OUTPUTS`) and nothing
+    else. A directory without the mark (written into with ``--force``) keeps its files."""
+    if (out_dir / OUTPUT_MARKER).is_file():
+        for pattern in RUN_OUTPUTS:
+            for old in sorted(out_dir.glob(pattern)):
+                if old.is_file() or old.is_symlink():
+                    old.unlink()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / OUTPUT_MARKER).write_text("insfil output directory\n", encoding="ascii")
+
+
 def execute(
     scenario: Scenario,
     out_dir: Path | None,
@@ -166,8 +197,7 @@ def execute(
     t_wall0 = time.monotonic()
     series = None
     if out_dir is not None:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / OUTPUT_MARKER).write_text("insfil output directory\n", encoding="ascii")
+        prepare_output_dir(out_dir)
         write_resolved(scenario, out_dir / "scenario.resolved.toml")
         if scenario.run.timeseries:
             series = TimeSeries(out_dir / "timeseries", scenario.run.timeseries_decimation)

@@ -30,6 +30,7 @@ from typing import Any
 
 from emulator.errors import (
     OverrideSyntaxError,
+    ScenarioConflictError,
     ScenarioError,
     ScenarioNotFoundError,
     ScenarioRangeError,
@@ -56,6 +57,7 @@ from emulator.schema import (
     iter_sections,
     num,
     schema_fields,
+    table_to_toml,
     type_name,
 )
 
@@ -206,6 +208,8 @@ def _read(source: str | Path) -> tuple[dict[str, Any], str, str]:
         raise ScenarioSyntaxError(
             f"byte {bad[0]:#04x} is not UTF-8 text", "a TOML file encoded as UTF-8", file=label, value=bad, line=line, column=column
         ) from None
+    if text.startswith("\ufeff"):
+        text = text[1:]  # a byte-order mark, as some Windows editors write: not TOML, harmless
     return _parse_text(text, label), label, name
 
 
@@ -384,8 +388,9 @@ class _Validator:
         """The error for key ``k`` not in this table, with the likeliest intended key."""
         p = f"{path}.{k}" if path else k
         suggestion: str | None = MOVED_KEYS.get(p) or closest(k, names)
-        if suggestion is None:
+        if suggestion is None and not path.endswith("]"):
             # a key written in the wrong table: look for it (or a near spelling) elsewhere
+            # (not for a fault or a segment: another section's key is never meant there)
             everywhere = [kp for kp, _ in iter_keys()] + [sp for sp, _ in iter_sections()]
             exact = [kp for kp in everywhere if kp.rsplit(".", 1)[-1] == k]
             if exact:
@@ -539,6 +544,7 @@ def load_scenario(
         built: Scenario = v.table(Scenario, raw, "", "the scenario")
         for rule in CHECKS:
             rule(built)
+        _check_trajectory(built)
         notes = carried_notes + [n for n in v.notes if n not in carried_notes]
         for advise in ADVISORIES:
             notes += [n for n in advise(built) if n not in notes]
@@ -547,6 +553,41 @@ def load_scenario(
             err.file = v.origin(err.key_path)
         raise
     return dataclasses.replace(built, name=name, source=None if file == "<dict>" else file, notes=tuple(notes))
+
+
+def _check_trajectory(s: Scenario) -> None:
+    """The route can be driven: the trajectory is built here, at load time, so a route the
+    vehicle model cannot realise (a straight with no speed change before it, a stop that
+    cannot brake in the path left...) is refused like any other bad value, not mid-run."""
+    from emulator.bench import make_trajectory
+    from emulator.hw.errors import TrajectoryError
+
+    try:
+        make_trajectory(s)
+    except (TrajectoryError, ArithmeticError, ValueError) as exc:
+        # the model's numbers at full precision say no more than one decimal does here
+        problem = re.sub(r"-?\d+\.\d{2,}(e-?\d+)?", lambda m: f"{float(m.group()):.1f}", str(exc))
+        problem = re.sub(r"only -\d+\.\d m are left", "no path is left", problem)
+        for model_name, kind in (("Straight or Arc", "'straight' or 'arc'"), ("a SpeedChange", "a speed change")):
+            problem = problem.replace(model_name, kind)
+        m = re.match(r"segment (\d+)\b( \(\w+\))?:? *", problem)
+        segments = s.vehicle.segments
+        if m and s.vehicle.track == "segments" and int(m.group(1)) < len(segments):
+            i = int(m.group(1))
+            path, value = f"vehicle.segments[{i}]", table_to_toml(segments[i])
+            problem = f"{show(value)} cannot be driven: {problem[m.end():]}"
+        elif s.vehicle.track == "segments":
+            path, value = "vehicle.segments", [table_to_toml(x)["kind"] for x in segments]
+            problem = f"the route {show(value)} cannot be driven: {problem}"
+        else:
+            path, value = "vehicle.track", s.vehicle.track
+            problem = f"the {s.vehicle.track} route cannot be driven: {problem}"
+        raise ScenarioConflictError(
+            problem,
+            "a speed change (kind = 'speed') before the first straight or arc, and room for each "
+            "speed change and stop to finish before the next",
+            key_path=path, value=value,
+        ) from None
 
 
 def _duration(raw: Mapping[str, Any]) -> float:

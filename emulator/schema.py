@@ -591,7 +591,8 @@ class DateTime(Kind):
     """A UTC date and time: a TOML offset date-time (``2024-06-01T10:00:00Z``) or an ISO string."""
 
     earliest: _dt.datetime = _dt.datetime(2017, 1, 1, tzinfo=_dt.timezone.utc)
-    latest: _dt.datetime = _dt.datetime(2099, 12, 31, 23, 59, 59, tzinfo=_dt.timezone.utc)
+    #: NMEA's two-digit years (RMC's date) name 1980..2079 unambiguously
+    latest: _dt.datetime = _dt.datetime(2079, 12, 31, 23, 59, 59, tzinfo=_dt.timezone.utc)
 
     _annotation: ClassVar[Any] = _dt.datetime
 
@@ -715,7 +716,7 @@ class Straight(Segment):
 class Arc(Segment):
     """Drive a circular arc at the current speed."""
 
-    radius_m: float = key(REQUIRED, Float(gt=0, le=1e5), "m", "Radius of the arc.")
+    radius_m: float = key(REQUIRED, Float(ge=0.5, le=1e5), "m", "Radius of the arc (from 0.5 m: tighter than any road vehicle turns).")
     angle_deg: float = key(REQUIRED, Float(gt=0, le=36000), "deg", "Heading change over the arc.")
     turn: str = key("left", Choice(("left", "right")), "", "Turn direction.")
 
@@ -725,7 +726,7 @@ class Arc(Segment):
 class Stop(Segment):
     """Brake to a standstill, wait, then resume the speed held before."""
 
-    duration_s: float = key(REQUIRED, Float(gt=0, le=604800), "s", "Time standing still.")
+    duration_s: float = key(REQUIRED, Float(gt=0, le=604800), "s", "Time standing still; braking to it (at most 1.5 m/s^2, jerk-limited at 1 m/s^3) ends where the path before it ends.")
 
 
 @segment_kind("speed")
@@ -734,7 +735,7 @@ class SpeedChange(Segment):
     """Change the cruising speed (the following legs are driven at it)."""
 
     speed_mps: float = key(REQUIRED, Float(ge=0, le=100), "m/s", "New cruising speed.")
-    accel_mps2: float = key(1.0, Float(gt=0, le=20), "m/s^2", "Acceleration or braking used to reach it [P].")
+    accel_mps2: float = key(1.0, Float(gt=0, le=20), "m/s^2", "Acceleration or braking used to reach it [P]; the change is jerk-limited at 0.5 m/s^3, so the acceleration itself takes accel_mps2 / 0.5 s to build up.")
 
 
 # --------------------------------------------------------------------------- faults
@@ -955,17 +956,17 @@ class Vehicle:
 
     track: str = key("stadium", Choice(("stadium", "segments")), "", "Trajectory: the paper's stadium circuit, or `segments`.")
     straight_m: float = key(84.39, Float(gt=0, le=1e5), "m", "Stadium: length of each straight (a 400 m athletics track).")
-    radius_m: float = key(36.5, Float(gt=0, le=1e5), "m", "Stadium: radius of the two half circles.")
+    radius_m: float = key(36.5, Float(ge=0.5, le=1e5), "m", "Stadium: radius of the two half circles (from 0.5 m: tighter than any road vehicle turns).")
     direction: str = key("counter-clockwise", Choice(("clockwise", "counter-clockwise")), "", "Stadium: direction of travel (athletics tracks are run counter-clockwise) [P].")
     speeds_mps: tuple[float, ...] = key(
-        (5.0,), FloatList(Float(ge=0, le=100), min_len=1), "m/s", "Stadium: the cruising speeds, each held for 20 s in turn (jerk-limited changes between them), cycling [P]."
+        (5.0,), FloatList(Float(gt=0, le=100), min_len=1), "m/s", "Stadium: the cruising speeds (each above 0: a stop is a segments track's stop), each held for 20 s in turn (jerk-limited changes between them), cycling [P]."
     )
     accel_mps2: float = key(1.0, Float(gt=0, le=20), "m/s^2", "Stadium: acceleration used for speed changes [P].")
     start_delay_s: float = key(10.0, Float(ge=0, le=604800), "s", "Time standing still before driving off (static alignment) [P].")
     segments: tuple[Segment, ...] = key(
         (), Tables(SEGMENT_KINDS, Segment), "", "Segments: the legs of the trajectory, as `[[vehicle.segments]]` tables."
     )
-    origin_lat_deg: float = key(42.6565, Float(ge=-90, le=90), "deg", "Latitude of the start point (WGS-84) [P].")
+    origin_lat_deg: float = key(42.6565, Float(ge=-89, le=89), "deg", "Latitude of the start point (WGS-84); within 89 deg of the equator (the local east scale 1/cos(lat) is used) [P].")
     origin_lon_deg: float = key(23.3555, Float(ge=-180, le=180), "deg", "Longitude of the start point (WGS-84) [P].")
     origin_alt_m: float = key(560.0, Float(ge=-500, le=9000), "m", "Height of the start point above the ellipsoid [P].")
     heading_deg: float = key(0.0, Float(ge=0, lt=360), "deg", "Initial heading, clockwise from north.")
@@ -983,14 +984,14 @@ class Accelerometer:
     """LIS3L02AS4 three-axis analog accelerometer (ratiometric to its supply)."""
 
     vdd_v: float = key(3.3, Float(ge=2.4, le=3.6), "V", "Supply; zero g = Vdd/2, sensitivity Vdd/5 per g at 2 g full scale [P: family range].")
-    full_scale_g: int = key(2, IntChoice((2, 6)), "g", "Full-scale selection (sensitivity Vdd/5 per g at 2 g, Vdd/15 at 6 g) [F].")
+    full_scale_g: int = key(2, IntChoice((2, 6)), "g", "Full-scale selection (sensitivity Vdd/5 per g at 2 g, Vdd/15 at 6 g; the output saturates at the rails, +-2.5 g or +-7.5 g); the firmware scales by the same choice [F].")
     bias_mg: tuple[float, ...] = key(
         (0.0, 0.0, 0.0), FloatList(Float(ge=-1000, le=1000), 3, 3), "mg", "Zero-g offset per axis x, y, z (tolerance about +-6 % of Vdd/2)."
     )
     scale_error_ppm: tuple[float, ...] = key(
         (0.0, 0.0, 0.0), FloatList(Float(ge=-200000, le=200000), 3, 3), "ppm", "Sensitivity error per axis (tolerance +-10 %)."
     )
-    cross_axis_pct: float = key(0.0, Float(ge=0, le=10), "%", "Cross-axis sensitivity (typical 2 % [F]).")
+    cross_axis_pct: float = key(0.0, Float(ge=0, le=10), "%", "Cross-axis sensitivity: each of the six couplings (axis i reading f_j) drawn once per run, uniform within +- this (typical 2 % [F]).")
     noise_ug_per_rthz: float = key(50.0, Float(ge=0, le=10000), "ug/sqrt(Hz)", "Noise density [P].")
     bandwidth_hz: float = key(50.0, Float(gt=0, le=2000), "Hz", "Output filter bandwidth, 1/(2 pi 110 kOhm C_load) [P: C_load about 29 nF].")
     tempco_bias_mg_per_c: tuple[float, ...] = key(
@@ -1007,9 +1008,9 @@ class Accelerometer:
 class Gyro:
     """ADXRS150 yaw-rate gyro (referenced to its own 2.5 V output, not ratiometric)."""
 
-    null_v: float = key(2.5, Float(ge=0, le=5), "V", "Output at zero rate [F].")
+    null_v: float = key(2.5, Float(ge=0, le=5), "V", "Output at zero rate; measured against the 2.5 V reference, so any difference is an offset [F].")
     sensitivity_mv_per_dps: float = key(12.5, Float(gt=0, le=100), "mV/(deg/s)", "Nominal sensitivity [V].")
-    range_dps: float = key(150.0, Float(gt=0, le=2000), "deg/s", "Measurement range; the output saturates beyond it [V].")
+    range_dps: float = key(150.0, Float(gt=0, le=2000), "deg/s", "Measurement range; the output saturates beyond it (the reading clipped at +- this) [V].")
     bias_dps: float = key(0.0, Float(ge=-50, le=50), "deg/s", "Null offset of this unit.")
     turn_on_sigma_dps: float = key(0.0, Float(ge=0, le=10), "deg/s", "Turn-on repeatability, drawn once per run (0.1..0.3 typical) [P].")
     scale_error_ppm: float = key(0.0, Float(ge=-200000, le=200000), "ppm", "Sensitivity error of this unit.")
@@ -1043,20 +1044,20 @@ class Adc:
     fw: int = key(46, Int(ge=2, le=127), "", "FW field of the conversion time register; 46 with CHOP gives 998.9 us per channel [C].")
     chop: bool = key(True, Bool(), "", "CHOP bit: t = (128 FW + 249)/f_MCLK on, (64 FW + 206)/f_MCLK off [F/C].")
     channels: tuple[int, ...] = key(
-        (0, 1, 2, 3), IntList(Int(ge=0, le=7), 1, 8, increasing=True), "", "Enabled channels (ENABLE bit), scanned in ascending order."
+        (0, 1, 2, 3), IntList(Int(ge=0, le=7), 1, 8, increasing=True), "", "Enabled channels (ENABLE bit), scanned in ascending order: four of them, the frame's ax, ay, az and yaw-rate codes in that order."
     )
     inputs: tuple[str, ...] = key(
-        ("accel-x", "accel-y", "accel-z", "gyro"), ChoiceList(_INPUTS, 1, 8), "", "Signal on each enabled channel, in the order of adc.channels."
+        ("accel-x", "accel-y", "accel-z", "gyro"), ChoiceList(_INPUTS, 1, 8), "", "Signal wired to each enabled channel, in the order of adc.channels; the frame carries the four codes as ax, ay, az, yaw rate whatever the wiring."
     )
     ranges: tuple[str, ...] = key(
         ("bipolar-1.25", "bipolar-1.25", "bipolar-1.25", "bipolar-2.5"),
         ChoiceList(_RANGES, 1, 8, unique=False),
         "V",
-        "Input range (RNG2..0, 2.5 V reference) of each enabled channel, in the order of adc.channels [C].",
+        "Input range (RNG2..0, 2.5 V reference) of each enabled channel, in the order of adc.channels; the navigation firmware converts codes by the same ranges, at the nominal reference [C].",
     )
     reference_v: float = key(2.5, Float(gt=0, le=3.3), "V", "Reference voltage the ranges scale with [V].")
     noise_uv_rms: float = key(5.0, Float(ge=0, le=10000), "uV rms", "Input-referred noise at about 1 ms per conversion [P].")
-    rdyfn: int = key(0, IntChoice((0, 1)), "", "RDYFN: 0 RDY low when any channel has data, 1 when every enabled one has [F].")
+    rdyfn: int = key(1, IntChoice((0, 1)), "", "RDYFN: 1 RDY low when every enabled channel has data (the firmware then reads the set in one interrupt), 0 when any has (one interrupt per ready channel, each reading the status first) [F].")
     clamp: bool = key(True, Bool(), "", "CLAMP: saturate out-of-range results (false: wrap and set SIGN/OVR) [F].")
     resolution_bits: int = key(24, IntChoice((16, 24)), "bits", "Data register width (24/16-bit mode bit) [V].")
 
@@ -1065,7 +1066,7 @@ class Adc:
 class ClockConfig:
     """A quartz crystal: frequency = nominal x (1 + offset + temperature curve + aging + wander)."""
 
-    nominal_hz: float = key(12_000_000.0, Float(gt=0, le=1e9), "Hz", "Nominal frequency.")
+    nominal_hz: float = key(12_000_000.0, Float(ge=1000, le=1e9), "Hz", "Nominal frequency.")
     ppm: float = key(0.0, Float(ge=-1000, le=1000), "ppm", "Initial frequency offset (calibration tolerance is +-20..50 ppm [V]).")
     cut: str = key("at-cut", Choice(("at-cut", "tuning-fork", "none")), "", "Frequency-temperature curve: cubic, parabolic, or flat [V].")
     cut_angle_error_deg: float = key(0.0, Float(ge=-10, le=10), "deg", "AT cut: A1 = -5.08e-6/degC per degree of cut-angle error [V].")
@@ -1081,21 +1082,21 @@ class ClockConfig:
 class NavClock(ClockConfig):
     """The navigation board's 12 MHz crystal (the PLL makes CCLK from it)."""
 
-    nominal_hz: float = key(12_000_000.0, Float(gt=0, le=1e9), "Hz", "Nominal frequency [V].")
+    nominal_hz: float = key(12_000_000.0, Float(ge=1000, le=1e9), "Hz", "Nominal frequency [V].")
 
 
 @dataclass(**_FROZEN)
 class InertialClock(ClockConfig):
     """The inertial board's 11.0592 MHz crystal."""
 
-    nominal_hz: float = key(11_059_200.0, Float(gt=0, le=1e9), "Hz", "Nominal frequency; gives 57600 baud exactly [C].")
+    nominal_hz: float = key(11_059_200.0, Float(ge=1000, le=1e9), "Hz", "Nominal frequency; gives 57600 baud exactly [C].")
 
 
 @dataclass(**_FROZEN)
 class AdcClock(ClockConfig):
     """The AD7739's own 6.144 MHz MCLK crystal."""
 
-    nominal_hz: float = key(6_144_000.0, Float(gt=0, le=1e9), "Hz", "Nominal MCLK frequency [F].")
+    nominal_hz: float = key(6_144_000.0, Float(ge=1000, le=1e9), "Hz", "Nominal MCLK frequency [F].")
 
 
 @dataclass(**_FROZEN)
@@ -1162,7 +1163,7 @@ class Sync:
         "per-pps",
         Choice(("per-pps", "single", "pps-timestamp")),
         "",
-        "per-pps: start every PPS; single: start once; pps-timestamp: start once, stamp each frame's arrival on the PPS-disciplined timer.",
+        "per-pps: start every PPS; single: start once; pps-timestamp: start every PPS, but time each set by its frame's arrival on the PPS-disciplined timer minus the nominal pipeline delay (bridging a lost PPS).",
     )
     free_run_guard_ms: float = key(1.0, Float(ge=1, le=100), "ms", "Per-PPS: wait 100 ms + this after set 9's slot before free-running.")
     mid_cycle_rule: str = key("finish", Choice(("finish", "abort")), "", "A start arriving during a set: finish or abort that set, then begin set 0.")
@@ -1181,7 +1182,6 @@ class Ekf:
     measurement_outages: tuple[tuple[float, float], ...] = key(
         (), Intervals(), "s", "Intervals in which the filter ignores fixes while the receiver and PPS keep working."
     )
-    init_speed_mps: float = key(0.0, Float(ge=0, le=100), "m/s", "Initial speed state.")
     gate_sigma: float = key(5.0, Float(gt=0, le=100), "sigma", "Innovation gate: reject a measurement beyond this many sigma.")
     sigma_accel_mps2: float = key(0.05, Float(gt=0, le=100), "m/s^2", "Process noise: accelerometer white noise [P].")
     sigma_gyro_dps: float = key(0.1, Float(gt=0, le=100), "deg/s", "Process noise: gyro white noise [P].")
@@ -1195,7 +1195,11 @@ class Ekf:
     init_sigma_pos_m: float = key(5.0, Float(gt=0, le=1e5), "m", "Initial position uncertainty [P].")
     init_sigma_speed_mps: float = key(1.0, Float(gt=0, le=100), "m/s", "Initial speed uncertainty [P].")
     init_sigma_heading_deg: float = key(10.0, Float(gt=0, le=180), "deg", "Initial heading uncertainty [P].")
-    covariance_frac_bits: int = key(24, Int(ge=8, le=30), "bits", "Fraction bits of the scaled covariance words [P].")
+    warmup_accel_c1_mg: float = key(1.0, Float(ge=-1000, le=1000), "mg", "Exponential model's prior: the accelerometer warm-up amplitude C1 the firmware expects (sigma C1/4) [P].")
+    warmup_accel_tau_s: float = key(300.0, Float(gt=0, le=1e6), "s", "Exponential model's prior: the accelerometer warm-up time constant T [P].")
+    warmup_gyro_c1_dps: float = key(0.2, Float(ge=-100, le=100), "deg/s", "Exponential model's prior: the gyro warm-up amplitude C1 the firmware expects (sigma C1/4) [P].")
+    warmup_gyro_tau_s: float = key(650.0, Float(gt=0, le=1e6), "s", "Exponential model's prior: the gyro warm-up time constant T (sigma of ln T 0.3) [P].")
+    covariance_frac_bits: int = key(30, Int(ge=8, le=30), "bits", "Fraction bits of the fixed-point filter's normalised covariance words (Q format of P_ij / 2^(e_i + e_j)); fewer bits study a cheaper port [P].")
 
 
 @dataclass(**_FROZEN)
@@ -1235,7 +1239,7 @@ class InertialBoard:
     spi_machine_cycles_per_bit: int = key(4, Int(ge=1, le=1000), "machine cycles", "Bit-banged SPI to the AD7739, per bit [P].")
     timer_tick_machine_cycles: int = key(9216, Int(ge=1, le=65536), "machine cycles", "Timer 0 period: 9216 x 12 / 11.0592 MHz = 10 ms [C].")
     ticks_per_set: int = key(10, Int(ge=1, le=1000), "ticks", "Timer ticks between sample sets: 10 ms x 10 = 100 ms [C].")
-    sets_per_cycle: int = key(10, Int(ge=1, le=100), "sets", "Sample sets per PPS cycle (per-pps mode).")
+    sets_per_cycle: int = key(10, Int(ge=1, le=10), "sets", "Sample sets per PPS cycle (per-pps mode); at most 10, what the frame's set_index (0..9) carries.")
     start_isr_machine_cycles: int = key(30, Int(ge=0, le=10000), "machine cycles", "Start-character interrupt handler [P].")
     set_overhead_machine_cycles: int = key(200, Int(ge=0, le=100000), "machine cycles", "Per set: starting the scan, reading status, building the frame [P].")
     tx_isr_machine_cycles: int = key(20, Int(ge=0, le=10000), "machine cycles", "UART transmit interrupt, per byte [P].")
@@ -1356,6 +1360,20 @@ def check_irq_entry(s: Scenario) -> None:
 
 
 @check
+def check_start_utc_plus_run(s: Scenario) -> None:
+    """The run ends before 2080: the receiver's RMC sentences carry a two-digit year."""
+    end = s.gps.start_utc + _dt.timedelta(seconds=s.run.duration_s)
+    limit = _dt.datetime(2080, 1, 1, tzinfo=_dt.timezone.utc)
+    if end >= limit:
+        raise _conflict(
+            "gps.start_utc",
+            s.gps.start_utc,
+            f"a run of {show(s.run.duration_s)} s from {show(s.gps.start_utc)} ends in 2080, past what NMEA's two-digit year names",
+            f"a run that ends before {show(limit)}",
+        )
+
+
+@check
 def check_track(s: Scenario) -> None:
     """`vehicle.track = "segments"` needs `vehicle.segments`; `"stadium"` must have none."""
     v = s.vehicle
@@ -1374,8 +1392,16 @@ def check_track(s: Scenario) -> None:
 
 @check
 def check_adc_lists(s: Scenario) -> None:
-    """`adc.inputs` and `adc.ranges` have one entry per channel of `adc.channels`."""
+    """`adc.channels` lists four channels (the inertial frame's four codes); `adc.inputs`
+    and `adc.ranges` have one entry per channel of `adc.channels`."""
     a = s.adc
+    if len(a.channels) != 4:
+        raise _conflict(
+            "adc.channels",
+            list(a.channels),
+            f"{show(list(a.channels))} has {len(a.channels)} channels; the inertial firmware scans four (its frame carries ax, ay, az and yaw-rate codes)",
+            "four ascending channels 0..7",
+        )
     for name in ("inputs", "ranges"):
         items = getattr(a, name)
         if len(items) != len(a.channels):
@@ -1402,8 +1428,17 @@ def check_divider(s: Scenario) -> None:
 
 @check
 def check_fault_targets(s: Scenario) -> None:
-    """Channel faults name an enabled channel; `gps-baud` differs from `gps.baud`; a `position-jump` moves."""
+    """Channel faults name an enabled channel; `gps-baud` differs from `gps.baud`; a `position-jump` moves;
+    `idle-noise` forces the line at most half the time on average (`rate_hz` x `width_us` <= 0.5 s/s)."""
     for i, f in enumerate(s.faults):
+        if isinstance(f, IdleNoise) and f.rate_hz * f.width_us * 1e-6 > 0.5:
+            raise _conflict(
+                f"faults[{i}].rate_hz",
+                f.rate_hz,
+                f"{show(f.rate_hz)} glitches/s of {show(f.width_us)} us force the line "
+                f"{f.rate_hz * f.width_us * 1e-4:.0f} % of the time on average",
+                "rate_hz x width_us <= 500000 us/s (a line held for good is an unplug)",
+            )
         if isinstance(f, (StuckChannel, AdcSaturation)) and f.channel not in s.adc.channels:
             raise _conflict(
                 f"faults[{i}].channel",
@@ -1418,6 +1453,22 @@ def check_fault_targets(s: Scenario) -> None:
         if isinstance(f, PositionJump) and f.north_m == 0 and f.east_m == 0:
             raise _conflict(
                 f"faults[{i}]", table_to_toml(f), "a position-jump with north_m = 0 and east_m = 0", "a non-zero north_m or east_m"
+            )
+
+
+@check
+def check_nav_pclk_bauds(s: Scenario) -> None:
+    """The navigation board's PCLK (`clocks.nav.nominal_hz` x `nav.cclk_multiplier` /
+    `nav.pclk_divider`) must reach `gps.baud` and `host.baud` with a divisor DL >= 1
+    (the firmware picks its UART0 and UART2 divisors for them)."""
+    pclk = s.clocks.nav.nominal_hz * s.nav.cclk_multiplier / s.nav.pclk_divider
+    for path, baud in (("gps.baud", s.gps.baud), ("host.baud", s.host.baud)):
+        if pclk < 16 * baud:
+            raise _conflict(
+                "clocks.nav.nominal_hz",
+                s.clocks.nav.nominal_hz,
+                f"{show(s.clocks.nav.nominal_hz)} gives a PCLK of {pclk:g} Hz, below 16 x {path} = {16 * baud} Hz",
+                f"a PCLK of at least 16 x {path} (the UART divisor DL is at least 1)",
             )
 
 

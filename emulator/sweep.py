@@ -45,19 +45,11 @@ import argparse
 import csv
 import itertools
 import math
-import multiprocessing
 import os
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import (
-    FIRST_COMPLETED,
-    Executor,
-    Future,
-    ProcessPoolExecutor,
-    wait,
-)
 from contextlib import contextmanager
 from dataclasses import dataclass
 from fractions import Fraction
@@ -67,6 +59,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 from emulator.errors import EmulatorError, OverrideSyntaxError, ScenarioError, show
 
 if TYPE_CHECKING:
+    # the pool's modules load when a sweep runs, not with every command of the CLI
+    from concurrent.futures import Executor, Future, ProcessPoolExecutor
+
     from emulator.schema import Scenario
 
 __all__ = [
@@ -298,12 +293,17 @@ class _ClientLike(Protocol):
 
 
 def _start_method() -> str:
+    import multiprocessing
+
     # forkserver: workers fork from a server that imported the emulator once (cheap start,
     # safe with threads in the caller); spawn where there is no forkserver (macOS, Windows)
     return "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
 
 
 def _local_pool(jobs: int) -> ProcessPoolExecutor:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     ctx = multiprocessing.get_context(_start_method())
     if ctx.get_start_method() == "forkserver":
         # no effect once this process's forkserver runs; then workers import on their own
@@ -402,6 +402,8 @@ def run_sweep(
             new.add(f)
         return new
 
+    from concurrent.futures import FIRST_COMPLETED, wait
+
     try:
         pending = submit(window)
         while pending:
@@ -425,6 +427,8 @@ def run_sweep(
 
 
 def _as_executor(obj: object) -> Executor:
+    from concurrent.futures import Executor
+
     if isinstance(obj, Executor):
         return obj
     get = getattr(obj, "get_executor", None)
@@ -502,7 +506,7 @@ def format_table(results: Sequence[PointResult]) -> str:
     if not results:
         return ""
     keys = [k for k, _ in results[0].point.values]
-    ekf = any(r.summary.get("ekf") for r in results)
+    ekf = any((r.summary.get("ekf") or {}).get("enabled") for r in results)
     figs = [(name, head) for name, head in FIGURES if ekf or name not in _EKF_FIGURES]
     header = ["point", *keys, *(head for _, head in figs), "wall s"]
     rows = [

@@ -29,5 +29,5 @@ def test_api_accepts_a_dict_and_overrides():
     from emulator.run import run_scenario
 
     r = run_scenario({"run": {"duration_s": 2}, "ekf": {"enabled": False}}, ["sync.mode=single"])
-    assert r.summary["sync"]["mode"] == "single" and r.summary["ekf"] is None
+    assert r.summary["sync"]["mode"] == "single" and r.summary["ekf"]["enabled"] is False
     assert r.out_dir is None

@@ -144,3 +144,70 @@ def test_nmea_command_writes_a_parseable_log(tmp_path):
     recs = dec.feed(out.read_bytes())
     assert len(recs) == 5 * 4
     assert set(dec.rejected) <= {"comment"}
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["run", "--set", "run.duration_s=1", "--quiet", "--no-plots", "--out", "{bad}"],
+        ["compare-sync", "--set", "run.duration_s=1", "--quiet", "--out", "{bad}"],
+        ["sweep", "stadium_paper", "--set", "run.duration_s=1", "--vary", "run.seed=1:2:2", "--quiet", "--out", "{bad}"],
+        ["serve", "--pty", "host={tmp}/host", "--duration", "1", "--out", "{bad}"],
+        ["nmea", "--duration", "1", "--out", "{bad}.nmea"],
+    ],
+    ids=["run", "compare-sync", "sweep", "serve", "nmea"],
+)
+def test_an_out_path_that_cannot_be_created_is_bad_input(tmp_path, command):
+    """Under a regular file no directory can be made (even as root): exit 2, one line naming --out."""
+    (tmp_path / "plain").write_text("a file")
+    bad = tmp_path / "plain" / "sub"
+    r = run_cli(*(a.format(bad=bad, tmp=tmp_path) for a in command))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"insfil: --out {bad}") and "cannot" in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_a_bare_insfil_is_insfil_run_and_help_says_so(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "With no COMMAND, 'insfil' is 'insfil run'" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_run_into_an_earlier_runs_directory_leaves_none_of_its_files(tmp_path):
+    """The earlier run wrote ekf.csv, a trace and captures; the later one none of them:
+    afterwards only the later run's files are there, and a file of the user's stays."""
+    out = tmp_path / "d"
+    assert main(["run", "--set", "run.duration_s=15", "--set", "vehicle.start_delay_s=0", "--trace",
+                 "--set", "run.captures=true", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert (out / "timeseries" / "ekf.csv").read_text().count("\n") > 50
+    assert (out / "trace.vcd").exists() and any((out / "captures").glob("*.csv"))
+    (out / "my_notes.txt").write_text("mine")
+    assert main(["run", "--set", "run.duration_s=2", "--set", "ekf.enabled=false", "--set", "run.timeseries=false",
+                 "--out", str(out), "--quiet", "--no-plots"]) == 0
+    left = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
+    assert left == [".insfil-output", "my_notes.txt", "run_info.json", "scenario.resolved.toml", "summary.json"], left
+    assert json.loads((out / "summary.json").read_text())["duration_s"] == 2.0
+
+
+def test_nmea_duration_errors_name_duration_not_set(capsys):
+    assert main(["nmea", "--duration", "0"]) == 2
+    assert capsys.readouterr().err.startswith("--duration: run.duration_s: 0.0 is out of range")
+
+
+def test_a_scenario_file_with_a_byte_order_mark_loads(tmp_path):
+    from emulator.scenario import load_scenario
+
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf[run]\nduration_s = 2\n")
+    assert load_scenario(f).run.duration_s == 2.0
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full on this machine")
+def test_a_full_disk_is_one_line_and_exit_1_without_a_traceback():
+    with open("/dev/full", "w") as full:
+        r = subprocess.run([sys.executable, "-m", "emulator.cli", "nmea", "--duration", "3"], stdout=full,
+                           stderr=subprocess.PIPE, text=True, cwd=ROOT, timeout=120,
+                           env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 1
+    assert r.stderr.strip() == "insfil: cannot write the output: No space left on device", r.stderr

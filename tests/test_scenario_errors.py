@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from emulator.errors import (
     EmulatorError,
@@ -87,7 +89,7 @@ CASES = [
          "{file}: vehicle.misalignment_deg[2]: 'a' is a string; expected an array of 3 numbers (deg), each -10 <= value <= 10"),
     Case("date-naive", "[gps]\nstart_utc = 2024-06-01T10:00:00\n", ScenarioRangeError,
          "{file}: gps.start_utc: 2024-06-01T10:00:00 has no time zone; expected a date-time with a time zone, "
-         "from 2017-01-01T00:00:00Z to 2099-12-31T23:59:59Z"),
+         "from 2017-01-01T00:00:00Z to 2079-12-31T23:59:59Z"),
     # ---- ranges
     Case("zero-duration", "[run]\nduration_s = 0\n", ScenarioRangeError,
          "{file}: run.duration_s: 0 is out of range; expected a number (s), 0 < value <= 604800"),
@@ -109,7 +111,7 @@ CASES = [
          "{file}: adc.channels[1]: 0 does not come after 0; expected an array of 1 to 8 integers in strictly increasing order, each 0 <= value <= 7"),
     Case("date-before-2017", '[gps]\nstart_utc = "2010-01-01T00:00:00Z"\n', ScenarioRangeError,
          "{file}: gps.start_utc: '2010-01-01T00:00:00Z' is out of range; expected a date-time with a time zone, "
-         "from 2017-01-01T00:00:00Z to 2099-12-31T23:59:59Z"),
+         "from 2017-01-01T00:00:00Z to 2079-12-31T23:59:59Z"),
     # ---- unknown and misplaced keys
     Case("misspelt-key", "[run]\nduraton_s = 5\n", UnknownKeyError,
          f"{{file}}: run.duraton_s: unknown key; expected a key of [run]: {RUN_KEYS} (did you mean 'duration_s'?)"),
@@ -167,12 +169,39 @@ CASES = [
          "{file}: vehicle.track: 'segments' but vehicle.segments is empty; expected at least one [[vehicle.segments]] table"),
     Case("segments-on-stadium", '[[vehicle.segments]]\nkind = "straight"\nlength_m = 100\n', ScenarioConflictError,
          "{file}: vehicle.segments: 1 segments given but vehicle.track = 'stadium'; expected vehicle.track = 'segments', or no segments"),
-    Case("adc-lists", "[adc]\nchannels = [0, 1, 2]\n", ScenarioConflictError,
-         "{file}: adc.inputs: 4 entries for the 3 channels of adc.channels = [0, 1, 2]; expected one entry per enabled channel (3)"),
+    Case("adc-lists", '[adc]\ninputs = ["accel-x", "accel-y", "accel-z"]\n', ScenarioConflictError,
+         "{file}: adc.inputs: 3 entries for the 4 channels of adc.channels = [0, 1, 2, 3]; expected one entry per enabled channel (4)"),
+    Case("adc-three-channels", "[adc]\nchannels = [0, 1, 2]\n", ScenarioConflictError,
+         "{file}: adc.channels: [0, 1, 2] has 3 channels; the inertial firmware scans four (its frame carries ax, ay, az and "
+         "yaw-rate codes); expected four ascending channels 0..7"),
     Case("divider", "[link]\nnav_divaddval = 13\n", ScenarioConflictError,
          "{file}: link.nav_divaddval: 13 is not less than link.nav_mulval = 13; expected link.nav_divaddval < link.nav_mulval"),
     Case("stuck-disabled-channel", '[[faults]]\nkind = "stuck-channel"\nstart_s = 1\nend_s = 2\nchannel = 5\n', ScenarioConflictError,
          "{file}: faults[0].channel: channel 5 is not in adc.channels = [0, 1, 2, 3]; expected one of adc.channels"),
+    Case("idle-noise-duty", '[[faults]]\nkind = "idle-noise"\nstart_s = 1\nend_s = 2\nrate_hz = 100000\nwidth_us = 10\n',
+         ScenarioConflictError,
+         "{file}: faults[0].rate_hz: 100000.0 glitches/s of 10.0 us force the line 100 % of the time on average; "
+         "expected rate_hz x width_us <= 500000 us/s (a line held for good is an unplug)"),
+    Case("route-straight-from-rest", '[vehicle]\ntrack = "segments"\n[[vehicle.segments]]\nkind = "straight"\nlength_m = 100\n',
+         ScenarioConflictError,
+         "{file}: vehicle.segments: the route ['straight'] cannot be driven: the vehicle ends at rest at 0.0 m but the path "
+         "goes on to 100.0 m; add a speed change or shorten the path; expected a speed change (kind = 'speed') before the "
+         "first straight or arc, and room for each speed change and stop to finish before the next"),
+    Case("route-stop-without-room",
+         '[vehicle]\ntrack = "segments"\n[[vehicle.segments]]\nkind = "speed"\nspeed_mps = 10\n'
+         '[[vehicle.segments]]\nkind = "stop"\nduration_s = 1\n[[vehicle.segments]]\nkind = "straight"\nlength_m = 50\n',
+         ScenarioConflictError,
+         "{file}: vehicle.segments[1]: {kind = 'stop', duration_s = 1.0} cannot be driven: braking from 10.0 m/s needs "
+         "40.8 m but no path is left after the previous speed change; lengthen the path before the stop or brake harder; "
+         "expected a speed change (kind = 'speed') before the first straight or arc, and room for each speed change and "
+         "stop to finish before the next"),
+    Case("start-utc-run-into-2080", '[run]\nduration_s = 5\n[gps]\nstart_utc = 2079-12-31T23:59:58Z\n', ScenarioConflictError,
+         "{file}: gps.start_utc: a run of 5.0 s from 2079-12-31T23:59:58Z ends in 2080, past what NMEA's two-digit year "
+         "names; expected a run that ends before 2080-01-01T00:00:00Z"),
+    Case("sets-per-cycle-over-the-frame", "[inertial_board]\nsets_per_cycle = 11\n", ScenarioRangeError,
+         "{file}: inertial_board.sets_per_cycle: 11 is out of range; expected an integer (sets), 1 <= value <= 10"),
+    Case("fault-key-of-no-section", '[[faults]]\nkind = "unplug"\nstart_s = 1\nend_s = 2\nrate = 3\n', UnknownKeyError,
+         "{file}: faults[0].rate: unknown key; expected a key of a 'unplug' table: 'kind', 'start_s', 'end_s', 'direction'"),
     Case("gps-baud-same", '[[faults]]\nkind = "gps-baud"\nstart_s = 1\nend_s = 2\nbaud = 9600\n', ScenarioConflictError,
          "{file}: faults[0].baud: 9600 is gps.baud already; expected a baud rate other than gps.baud"),
     # ---- malformed TOML
@@ -354,3 +383,43 @@ def test_bad_scenario_through_the_cli_exits_2_with_the_same_one_line(tmp_path: P
     else:
         assert lines[0] == case.message.replace("{file}", str(path))
     assert not (tmp_path / "out").exists()  # nothing written for a scenario that cannot run
+
+
+# --------------------------------------------------------------------------- routes
+
+
+def _segment(kind: str, a: float, b: float) -> dict:
+    if kind == "straight":
+        return {"kind": kind, "length_m": a * 200}
+    if kind == "arc":
+        return {"kind": kind, "radius_m": 1 + a * 50, "angle_deg": 1 + b * 180, "turn": "left"}
+    if kind == "stop":
+        return {"kind": kind, "duration_s": a * 10}
+    return {"kind": kind, "speed_mps": a * 20, "accel_mps2": 0.1 + b * 3}
+
+
+_routes = st.lists(
+    st.tuples(st.sampled_from(["straight", "arc", "stop", "speed"]), st.floats(0.01, 1.0), st.floats(0.0, 1.0)),
+    min_size=1, max_size=6,
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(route=_routes)
+def test_a_route_is_refused_at_load_time_or_it_can_be_driven(route):
+    """Any list of segments: load_scenario refuses it with a ScenarioError naming
+    vehicle.segments (never the vehicle model's own error), or the bench is built and the
+    vehicle's state exists at every instant of the run."""
+    from emulator.bench import Bench
+
+    raw = {"run": {"duration_s": 30}, "vehicle": {"track": "segments", "segments": [_segment(*s) for s in route]}}
+    try:
+        scenario = load_scenario(raw)
+    except ScenarioError as exc:
+        assert exc.key_path.startswith("vehicle.segments"), str(exc)
+        assert "cannot be driven" in str(exc)
+        return
+    bench = Bench(scenario)
+    for t in range(0, 31, 3):
+        state = bench.trajectory.state_at(float(t))
+        assert state.speed_mps >= 0.0

@@ -126,13 +126,44 @@ def test_a_full_hand_made_summary_validates(validator: str) -> None:
 
 
 @pytest.mark.parametrize("validator", VALIDATORS)
-def test_null_ekf_and_null_outage_are_accepted(validator: str) -> None:
+def test_null_outage_and_null_figures_are_accepted_but_a_null_ekf_block_is_not(validator: str) -> None:
     s = full_example()
     s["ekf"]["outage"] = None
     s["ekf"]["outages"] = []
     check(s, validator)
-    s["ekf"] = None
+    # a filter that has not made a step yet (or is off) has no figures: null, never 0
+    s["ekf"]["position_error_m"] = {"rms": None, "max": None}
+    s["ekf"]["fixed_vs_float"] = dict.fromkeys(s["ekf"]["fixed_vs_float"])
+    s["ekf"]["cycles_per_step"] = {"mean": None, "max": None}
+    s["ekf"]["outages"] = [{"start_s": 1.0, "end_s": 2.0, "position_error_m_at_end": None, "max_position_error_m": None}]
     check(s, validator)
+    s["ekf"] = None  # the contract names ekf.enabled: the block is always there
+    with pytest.raises(SummarySchemaError, match="None is not of type 'object'"):
+        check(s, validator)
+
+
+@pytest.mark.parametrize("validator", VALIDATORS)
+def test_a_run_without_the_filter_says_so_and_reports_no_figures(validator: str) -> None:
+    s = run_scenario("stadium_paper", ["run.duration_s=2", "ekf.enabled=false", "ekf.model=exponential"]).summary
+    check(s, validator)
+    e = s["ekf"]
+    assert e["enabled"] is False and e["model"] == "exponential" and e["states"] == 12
+    assert e["position_error_m"] == {"rms": None, "max": None} and e["initialised_at_s"] is None
+    assert e["outage"] is None and e["outages"] == [] and e["saturations"] == 0
+
+
+def test_a_filter_that_has_not_started_reports_no_figures_and_one_that_has_reports_them() -> None:
+    """stadium_paper's vehicle stands still for its first seconds and the filter starts
+    once it drives off: a run that ends before has null figures, not a perfect 0."""
+    early = run_scenario("stadium_paper", ["run.duration_s=3"]).summary["ekf"]
+    assert early["enabled"] is True and early["initialised_at_s"] is None
+    assert early["position_error_m"] == {"rms": None, "max": None}
+    assert early["cycles_per_step"] == {"mean": None, "max": None}
+    assert set(early["fixed_vs_float"].values()) == {None}
+    later = run_scenario("stadium_paper", ["run.duration_s=25"]).summary["ekf"]
+    assert later["initialised_at_s"] is not None and 0.0 < later["initialised_at_s"] < 25.0
+    assert later["position_error_m"]["rms"] > 0.0 and later["position_error_m"]["max"] >= later["position_error_m"]["rms"]
+    assert later["cycles_per_step"]["mean"] > 1000 and later["fixed_vs_float"]["max_position_diff_m"] is not None
 
 
 def test_the_examples_hold_every_contract_key(run_summary: dict[str, Any]) -> None:
@@ -141,8 +172,6 @@ def test_the_examples_hold_every_contract_key(run_summary: dict[str, Any]) -> No
     ekf = run_summary["ekf"]
     for path in key_paths(CONTRACT):
         get(example, path)
-        if path[0] == "ekf" and ekf is None:
-            continue
         if path[:2] == ("ekf", "outage") and ekf["outage"] is None:
             continue
         get(run_summary, path)

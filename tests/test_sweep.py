@@ -237,7 +237,9 @@ def _fake(index: int, ekf: bool, outage: float | None) -> PointResult:
         "status": "complete",
         "sync": {"error_us": {"max_abs": 12.5}},
         "link": {"frames_lost": 3},
-        "ekf": {"position_error_m": {"rms": 0.25}, "outage": None if outage is None else {"max_position_error_m": outage}} if ekf else None,
+        "ekf": {"enabled": True, "position_error_m": {"rms": 0.25},
+                "outage": None if outage is None else {"max_position_error_m": outage}}
+        if ekf else {"enabled": False, "position_error_m": {"rms": None}, "outage": None},
     }
     point = SweepPoint(index, (("clocks.nav.ppm", 0.5 * (index + 1)),), load_scenario({}))
     return PointResult(point, summary, 1.234, None)

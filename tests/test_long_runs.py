@@ -1,0 +1,54 @@
+"""Long runs: the bench's memory does not grow with the run's length."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import emulator.bench as bench_module
+from emulator.bench import Bench
+from emulator.run import run_scenario
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(out).as_posix(): p.read_bytes()
+        for p in sorted(out.rglob("*"))
+        if p.is_file() and p.name != "run_info.json"
+    }
+
+
+@pytest.mark.parametrize(
+    ("scenario", "extra"),
+    [
+        ("stadium_paper", ["ekf.model=exponential"]),
+        ("link_noise", ["run.captures=true", "run.trace=true", "run.trace_window_s=[20.0, 22.0]"]),
+        ("urban_tunnel", []),
+        ("cold_start", []),
+        ("sync_drift", ["sync.mode=single"]),
+    ],
+)
+def test_crystals_forgetting_old_segments_change_nothing_in_a_run(tmp_path, monkeypatch, scenario, extra):
+    """The same run with the crystals' history cut to 3 s (every 2 s) writes the same bytes,
+    and the crystals then hold a handful of segments rather than one per second of run."""
+    overrides = ["run.duration_s=30", *extra]
+    run_scenario(scenario, overrides, out_dir=tmp_path / "kept")
+    held: list[Bench] = []
+    real_init = Bench.__init__
+
+    def spy(self, *args, **kwargs):  # noqa: ANN001, ANN002, ANN003
+        real_init(self, *args, **kwargs)
+        held.append(self)
+
+    monkeypatch.setattr(Bench, "__init__", spy)
+    monkeypatch.setattr(bench_module, "CLOCK_HISTORY_S", 3)
+    monkeypatch.setattr(bench_module, "CLOCK_FORGET_EVERY_S", 2)
+    run_scenario(scenario, overrides, out_dir=tmp_path / "forgetful")
+    assert _files(tmp_path / "forgetful") == _files(tmp_path / "kept")
+    (bench,) = held
+    used = [x for x in bench.crystals if x.generated_until_ps > 0]  # the host PC's sent nothing
+    assert {x.name for x in used} >= {"nav", "inertial", "adc", "gps-uart"}
+    for xtal in used:
+        assert xtal.forgotten_before_ps >= 25 * 10**12, xtal.name
+        assert len(xtal._rate) <= 3 + 2 + 2, xtal.name  # history + cadence + the second ahead

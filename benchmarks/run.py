@@ -2,6 +2,8 @@
 
     python benchmarks/run.py            # every figure
     python benchmarks/run.py kernel uart
+    python benchmarks/run.py uart_batched --repeat 9
+    python benchmarks/run.py full sweep --repeat 3   # medians of whole runs, of J=2/J=1 pairs
 
 Figures: kernel events/s (a bare schedule/run loop), UART bytes/s through
 transmitter -> wire -> sampling receiver on the fast path, and (once the boards exist)
@@ -14,6 +16,7 @@ import argparse
 import os
 import platform
 import resource
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -86,30 +89,123 @@ def bench_uart_batched() -> dict[str, float]:
     return bench_uart(batch=True)
 
 
-def _full_run(overrides: list[str]) -> tuple[float, float]:
-    """(realtime factor, wall s) of a whole-process `insfil run` of stadium_paper, 600 s."""
+_WARM: list[bool] = []
+
+
+def _child_env() -> dict[str, str]:
+    """The environment of the timed processes: with a bytecode cache, as an installed
+    package has one (a cache of its own under the temp directory, filled by a warm-up run)."""
+    import tempfile
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = os.path.join(tempfile.gettempdir(), "insfil-bench-pycache")
+    return env
+
+
+def _warm_up(env: dict[str, str]) -> None:
+    """One short run, untimed, that fills the bytecode cache (once per benchmark process)."""
     import subprocess
     import tempfile
 
+    if not _WARM:
+        with tempfile.TemporaryDirectory() as d:
+            subprocess.run([sys.executable, "-m", "emulator.cli", "run", "stadium_paper", "--quiet", "--no-plots",
+                            "--set", "run.duration_s=0.1", "--out", d], check=True, cwd=ROOT, env=env)
+        _WARM.append(True)
+
+
+def _insfil_run(scenario: str, overrides: list[str]) -> tuple[float, float]:
+    """(wall s, peak RSS MB) of a whole-process ``insfil run SCENARIO --quiet --no-plots``."""
+    import subprocess
+    import tempfile
+
+    env = _child_env()
+    _warm_up(env)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
-        subprocess.run(
-            [sys.executable, "-m", "emulator.cli", "run", "stadium_paper", "--quiet", "--no-plots",
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "emulator.cli", "run", scenario, "--quiet", "--no-plots",
              "--out", d, *sum((["--set", o] for o in overrides), [])],
-            check=True, cwd=ROOT,
+            cwd=ROOT, env=env,
         )
+        _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
-    return 600.0 / wall, wall
+    if status != 0:
+        raise SystemExit(f"insfil run {scenario} {' '.join(overrides)} failed (wait status {status})")
+    return wall, usage.ru_maxrss / 1024
+
+
+def _full_run(overrides: list[str]) -> tuple[float, float, float]:
+    """(realtime factor, wall s, peak RSS MB) of stadium_paper, 600 s."""
+    wall, rss = _insfil_run("stadium_paper", overrides)
+    return 600.0 / wall, wall, rss
 
 
 def bench_full() -> dict[str, float]:
     """The performance issue's targets: whole-process real-time factors of the 600 s run."""
-    rtf_exp, wall_exp = _full_run(["ekf.model=exponential"])
-    rtf_off, wall_off = _full_run(["ekf.enabled=false"])
+    rtf_exp, wall_exp, rss_exp = _full_run(["ekf.model=exponential"])
+    rtf_off, wall_off, rss_off = _full_run(["ekf.enabled=false"])
     return {
         "realtime_factor_ekf_exponential": rtf_exp, "wall_s_ekf_exponential": wall_exp,
-        "realtime_factor_ekf_off": rtf_off, "wall_s_ekf_off": wall_off,
+        "peak_rss_mb_ekf_exponential": rss_exp,
+        "realtime_factor_ekf_off": rtf_off, "wall_s_ekf_off": wall_off, "peak_rss_mb_ekf_off": rss_off,
     }
+
+
+def bench_memory() -> dict[str, float]:
+    """Peak RSS of urban_tunnel stretched to 1 h and 4 h (INSFIL_BENCH_HOURS="1,4,24" to choose)."""
+    hours = [float(h) for h in os.environ.get("INSFIL_BENCH_HOURS", "1,4").split(",")]
+    out: dict[str, float] = {}
+    for h in hours:
+        wall, rss = _insfil_run("urban_tunnel", [f"run.duration_s={h * 3600:g}"])
+        out[f"peak_rss_mb_{h:g}h"] = rss
+        out[f"realtime_factor_{h:g}h"] = h * 3600 / wall
+    out["peak_rss_ratio_last_to_first"] = out[f"peak_rss_mb_{hours[-1]:g}h"] / out[f"peak_rss_mb_{hours[0]:g}h"]
+    return out
+
+
+def bench_sweep(points: int = 8, duration_s: float | None = None) -> dict[str, float]:
+    """Sweep throughput, J = 2 against J = 1: points of stadium_paper per wall second.
+
+    Points of 120 s by default; INSFIL_BENCH_SWEEP_S sets another length (600: whole runs,
+    as a Monte Carlo sweep has them; shorter points weigh the pool's start more). Read it
+    against machine_two_process_scaling, the ceiling this machine gives at the time."""
+    if duration_s is None:
+        duration_s = float(os.environ.get("INSFIL_BENCH_SWEEP_S", "120"))
+    import subprocess
+    import tempfile
+
+    out: dict[str, float] = {}
+    _warm_up(_child_env())
+    for jobs in (1, 2):
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            subprocess.run(
+                [sys.executable, "-m", "emulator.cli", "sweep", "stadium_paper", "--quiet",
+                 "--vary", f"run.seed=1:{points}:{points}", "--set", f"run.duration_s={duration_s:g}",
+                 "--jobs", str(jobs), "--out", d],
+                check=True, cwd=ROOT, stdout=subprocess.DEVNULL, env=_child_env(),
+            )
+            wall = time.perf_counter() - t0
+        out[f"sweep_points_per_s_jobs{jobs}"] = points / wall
+    out["sweep_speedup_jobs2_over_jobs1"] = out["sweep_points_per_s_jobs2"] / out["sweep_points_per_s_jobs1"]
+    out["machine_two_process_scaling"] = _two_process_scaling()
+    return out
+
+
+def _two_process_scaling() -> float:
+    """What this machine gives two CPU-bound processes at once: 2 x (time of one alone) /
+    (time of two side by side), for a plain Python loop. The ceiling of any J = 2 speed-up;
+    on a shared VM it moves with the neighbours (1.6 - 2.0 seen here)."""
+    import subprocess
+
+    loop = "import time\nt = time.perf_counter()\nx = 0\nfor i in range(15_000_000): x += i\nprint(time.perf_counter() - t)"
+
+    def spin(n: int) -> float:
+        procs = [subprocess.Popen([sys.executable, "-c", loop], stdout=subprocess.PIPE, text=True) for _ in range(n)]
+        return max(float(p.communicate()[0]) for p in procs)
+
+    return 2 * spin(1) / spin(2)
 
 
 def bench_ekf(steps: int = 2000) -> dict[str, float]:
@@ -133,18 +229,91 @@ def bench_ekf(steps: int = 2000) -> dict[str, float]:
     return out
 
 
-BENCHES = {"kernel": bench_kernel, "uart": bench_uart, "uart_batched": bench_uart_batched, "ekf": bench_ekf, "full": bench_full}
+def bench_instructions(seconds: float = 60.0) -> dict[str, float]:
+    """Instructions (valgrind's callgrind) the interpreter executes per simulated second of
+    stadium_paper with the EKF off: a 1 s run subtracted from a (1 + seconds) s run, so the
+    start is not in it. A count, not a time: the same on a busy and a quiet machine, the
+    figure to compare a speed change by on a VM whose neighbours move timings by +-25 %.
+    About 40 s; needs valgrind (skipped, with a note, where it is missing)."""
+    import re
+    import shutil
+    import subprocess
+    import tempfile
+
+    if shutil.which("valgrind") is None:
+        print("# instructions: valgrind is not installed (apt-get install valgrind); skipped")
+        return {}
+    env = _child_env()
+    _warm_up(env)
+
+    def count(duration: float) -> int:
+        with tempfile.TemporaryDirectory() as d:
+            proc = subprocess.run(
+                ["valgrind", "--tool=callgrind", f"--callgrind-out-file={d}/cg.out", sys.executable, "-m",
+                 "emulator.cli", "run", "stadium_paper", "--quiet", "--no-plots", "--out", f"{d}/run",
+                 "--set", f"run.duration_s={duration:g}", "--set", "ekf.enabled=false"],
+                cwd=ROOT, env=env, capture_output=True, text=True,
+            )
+        found = re.search(r"Collected : (\d+)", proc.stderr)
+        if proc.returncode != 0 or found is None:
+            raise SystemExit(f"callgrind run failed:\n{proc.stderr[-2000:]}")
+        return int(found.group(1))
+
+    start = count(1.0)
+    total = count(1.0 + seconds)
+    return {"instructions_start": start, "instructions_per_sim_s_ekf_off": (total - start) / seconds}
+
+
+BENCHES = {
+    "kernel": bench_kernel, "uart": bench_uart, "uart_batched": bench_uart_batched, "ekf": bench_ekf,
+    "full": bench_full, "sweep": bench_sweep, "memory": bench_memory, "instructions": bench_instructions,
+}
+
+
+#: benchmarks quick enough to repeat by default; a figure is the median of the repeats
+#: (this machine is a VM whose neighbours make single runs vary by +-25 %). The others
+#: (full, sweep, memory) run once unless --repeat is given.
+REPEATED = {"kernel", "uart", "uart_batched", "ekf"}
+#: figures that get a median, min and max over repeats
+_RATE_MARKS = ("_per_s", "realtime_factor", "wall_s", "speedup", "scaling")
+
+
+def run_repeated(fn, repeat: int) -> dict[str, float]:
+    """Median of ``repeat`` runs for every rate, real-time factor, wall time and ratio, with
+    its min and max. A sweep's J = 2 / J = 1 ratio is taken within each run (its two
+    sweeps back to back), so the median is of ratios of neighbouring measurements."""
+    runs = [fn() for _ in range(repeat)]
+    out: dict[str, float] = {}
+    for key, value in runs[0].items():
+        if repeat > 1 and isinstance(value, float) and any(m in key for m in _RATE_MARKS):
+            values = sorted(r[key] for r in runs)
+            out[key] = float(statistics.median(values))
+            out[key + "_min"] = float(values[0])
+            out[key + "_max"] = float(values[-1])
+        else:
+            out[key] = value
+    return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("which", nargs="*", help=f"benchmarks to run, of {sorted(BENCHES)} (default: all)")
+    ap.add_argument("--repeat", type=int, default=None, metavar="N",
+                    help="runs of each benchmark; figures are their median, with min and max "
+                         "(default: 5 for kernel, uart, uart_batched and ekf; 1 for full, sweep and memory)")
     args = ap.parse_args()
     which = args.which or list(BENCHES)
+    unknown = [w for w in which if w not in BENCHES]
+    if unknown:
+        ap.error(f"unknown benchmark {unknown[0]!r}; choose from {', '.join(sorted(BENCHES))}")
     print(f"# {time.strftime('%Y-%m-%d')} {platform.processor() or platform.machine()} python {platform.python_version()} cpus {os.cpu_count()}")
     for name in which:
-        for key, value in BENCHES[name]().items():
-            print(f"{key:32s} {value:14,.1f}" if isinstance(value, float) else f"{key:32s} {value:14,}")
+        repeat = max(1, args.repeat) if args.repeat is not None else (5 if name in REPEATED else 1)
+        for key, value in run_repeated(BENCHES[name], repeat).items():
+            if isinstance(value, float):
+                print(f"{key:32s} {value:14,.3f}" if abs(value) < 10 else f"{key:32s} {value:14,.1f}")
+            else:
+                print(f"{key:32s} {value:14,}")
     print(f"{'peak_rss_mb':32s} {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:14,.1f}")
     return 0
 

@@ -307,7 +307,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         import traceback
 
         traceback.print_exc()
-        print(f"insfil: internal error: {exc}", file=sys.stderr)
+        at_s = getattr(exc, "insfil_stopped_at_s", None)
+        when = f" at {at_s:.3f} s simulated" if at_s is not None else ""
+        print(f"insfil: internal error{when}: {exc}", file=sys.stderr)
+        out_dir = getattr(exc, "insfil_out_dir", None)
+        if out_dir is not None:
+            print(f"insfil: what the run had so far is kept: summary.json (status \"error\") in {out_dir}",
+                  file=sys.stderr)
         return EXIT_INTERNAL
 
 

@@ -118,6 +118,22 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
     return summary
 
 
+def error_summary(bench: Bench, elapsed_ps: int, failure: BaseException) -> dict[str, Any]:
+    """The summary of a run that a bug in a model stopped at ``elapsed_ps``: every figure up
+    to there when the books can still be read, with ``status: "error"`` and an ``error``
+    block saying what failed and when (simulated time)."""
+    where = {"message": f"{type(failure).__name__}: {failure}", "at_s": _r(elapsed_ps / PS_PER_S, 9)}
+    try:
+        summary = build_summary(bench, "error", elapsed_ps)
+    except Exception:  # noqa: BLE001 - the books are broken too: say what is certain
+        s = bench.scenario
+        summary = {"status": "error", "scenario": s.name, "seed": s.run.seed,
+                   "duration_s": _r(elapsed_ps / PS_PER_S, 9), "events": bench.kernel.events_processed,
+                   "notes": list(s.notes)}
+    summary["error"] = where
+    return summary
+
+
 def write_json(path: Path, data: Any) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
@@ -192,6 +208,11 @@ def execute(
     With ``handle_signals``, SIGINT and SIGTERM stop the run at the next simulated
     second: files are flushed and closed, summary.json says ``"interrupted"``, and
     :class:`Interrupted` is raised afterwards so the caller can exit 130 or 143.
+
+    An exception out of the models (a bug) is handled the same way: the files are closed,
+    summary.json says ``"error"`` (with the figures so far and an ``error`` block naming the
+    exception and the simulated time), and the exception is raised again, carrying
+    ``insfil_stopped_at_s`` and ``insfil_out_dir``.
     """
     started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     t_wall0 = time.monotonic()
@@ -217,6 +238,7 @@ def execute(
         for sig in (signal.SIGINT, signal.SIGTERM):
             old_handlers[sig] = signal.signal(sig, on_signal)
     status = "complete"
+    failure: Exception | None = None
     step = PS_PER_S
     t = 0
     try:
@@ -231,18 +253,23 @@ def execute(
                 break
             if progress is not None:
                 progress(bench.kernel.now / PS_PER_S, bench.duration_ps / PS_PER_S, time.monotonic() - t_wall0)
+    except Exception as exc:  # noqa: BLE001 - a bug in a model: keep what the run has so far, then re-raise
+        status = "error"
+        failure = exc
     finally:
         for sig, h in old_handlers.items():
             signal.signal(sig, h)
-        elapsed = bench.kernel.now if status == "interrupted" else bench.duration_ps
-        bench.finish(elapsed)
-        if series is not None:
-            series.close()
-        if trace is not None:
-            trace.close()
-        if captures is not None:
-            captures.close()
-    summary = build_summary(bench, status, elapsed)
+        elapsed = bench.duration_ps if status == "complete" else bench.kernel.now
+        for close in (lambda: bench.finish(elapsed), *(f.close for f in (series, trace, captures) if f is not None)):
+            try:
+                close()
+            except Exception:  # noqa: BLE001 - after a failure, close the rest; the failure is what gets reported
+                if failure is None:
+                    raise
+    if failure is None:
+        summary = build_summary(bench, status, elapsed)
+    else:
+        summary = error_summary(bench, elapsed, failure)
     wall = time.monotonic() - t_wall0
     if out_dir is not None:
         write_json(out_dir / "summary.json", summary)
@@ -261,6 +288,13 @@ def execute(
                 pass
             else:
                 plot_mod.write_plots(out_dir)
+    if failure is not None:
+        try:  # for the CLI's one line: when the run stopped, and where its files are
+            failure.insfil_stopped_at_s = elapsed / PS_PER_S  # type: ignore[attr-defined]
+            failure.insfil_out_dir = out_dir  # type: ignore[attr-defined]
+        except AttributeError:
+            pass
+        raise failure
     if caught:
         raise Interrupted(caught[0])
     return RunResult(summary, out_dir, wall)

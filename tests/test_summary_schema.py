@@ -226,7 +226,7 @@ def test_a_type_change_of_any_contract_key_fails(path: tuple[str, ...], validato
 @pytest.mark.parametrize(
     ("path", "value", "message"),
     [
-        (("status",), "done", r"^summary\.json: status: 'done' is not one of \['complete', 'interrupted'\]$"),
+        (("status",), "done", r"^summary\.json: status: 'done' is not one of \['complete', 'interrupted', 'error'\]$"),
         (("events",), 1.5, r"^summary\.json: events: 1\.5 is not of type 'integer'$"),
         (("link", "frames_sent"), True, r"^summary\.json: link\.frames_sent: True is not of type 'integer'$"),
         (("link", "frames_lost"), -1, r"^summary\.json: link\.frames_lost: -1 is less than the minimum of 0$"),

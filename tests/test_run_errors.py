@@ -1,0 +1,106 @@
+"""A bug in a model stops a run: what it had is kept (exit 1, summary.json says "error").
+
+The failure is injected by wrapping the bench's end-of-second bookkeeping so that it raises
+at a known simulated second; the summary then holds every figure up to that second, names
+the exception and the time, and validates against the schema; the time series written so
+far are whole.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from emulator import cli
+from emulator.bench import Bench
+from emulator.run import execute
+from emulator.scenario import load_scenario
+from emulator.summary_schema import validate_summary
+from emulator.sim.time import PS_PER_S
+
+FAIL_AT_S = 3
+
+
+class ModelBug(RuntimeError):
+    pass
+
+
+@pytest.fixture
+def failing_bench(monkeypatch):
+    """Bench.end_of_second raises at FAIL_AT_S (as a bug in a board model would)."""
+    real = Bench.end_of_second
+
+    def end_of_second(self, t_ps):
+        if t_ps >= FAIL_AT_S * PS_PER_S:
+            raise ModelBug(f"injected at {t_ps} ps")
+        return real(self, t_ps)
+
+    monkeypatch.setattr(Bench, "end_of_second", end_of_second)
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.reader(fh))
+
+
+def test_an_internal_error_keeps_the_run_so_far(tmp_path, failing_bench):
+    scenario = load_scenario("stadium_paper", ["run.duration_s=10"])
+    out = tmp_path / "run"
+    with pytest.raises(ModelBug):
+        execute(scenario, out, plots=False)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error"
+    assert summary["error"] == {"message": f"ModelBug: injected at {FAIL_AT_S * PS_PER_S} ps", "at_s": FAIL_AT_S}
+    assert summary["duration_s"] == FAIL_AT_S
+    # the figures up to there: three PPS seconds give two or three cycles of 10 sets
+    assert 10 <= summary["sync"]["sets_total"] <= 30
+    assert summary["link"]["frames_sent"] >= summary["link"]["frames_received"] > 0
+    validate_summary(summary)
+    json.loads((out / "run_info.json").read_text())
+    for path in (out / "timeseries").glob("*.csv"):
+        rows = _rows(path)
+        assert rows, path
+        assert all(len(r) == len(rows[0]) for r in rows), f"{path.name}: a truncated row"
+
+
+def test_the_same_error_gives_the_same_summary(tmp_path, failing_bench):
+    texts = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        with pytest.raises(ModelBug):
+            execute(load_scenario("stadium_paper", ["run.duration_s=10"]), out, plots=False)
+        texts.append((out / "summary.json").read_bytes())
+    assert texts[0] == texts[1]
+
+
+def test_cli_exits_1_with_the_error_and_where_the_summary_is(tmp_path, failing_bench, capsys):
+    out = tmp_path / "run"
+    rc = cli.main(["run", "stadium_paper", "--set", "run.duration_s=10", "--out", str(out), "--quiet", "--no-plots"])
+    assert rc == cli.EXIT_INTERNAL == 1
+    err = capsys.readouterr().err
+    assert "ModelBug: injected at" in err  # the traceback, for the bug report
+    assert f"insfil: internal error at {FAIL_AT_S:.3f} s simulated: injected at" in err
+    assert f"summary.json (status \"error\") in {out}" in err
+    assert json.loads((out / "summary.json").read_text())["status"] == "error"
+
+
+def test_books_that_cannot_be_read_give_the_certain_part(tmp_path, failing_bench, monkeypatch):
+    import emulator.run as run_mod
+
+    def broken(*_a, **_k):
+        raise ModelBug("books broken too")
+
+    monkeypatch.setattr(run_mod, "build_summary", broken)
+    out = tmp_path / "run"
+    with pytest.raises(ModelBug):
+        execute(load_scenario("stadium_paper", ["run.duration_s=10"]), out, plots=False)
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {"status", "scenario", "seed", "duration_s", "events", "notes", "error"}
+    assert summary["status"] == "error" and summary["duration_s"] == FAIL_AT_S
+    validate_summary(summary)
+    # a complete-looking summary without its figures is not valid: the error block is what permits it
+    del summary["error"]
+    with pytest.raises(Exception, match="required"):
+        validate_summary(summary)

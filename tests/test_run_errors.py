@@ -3,7 +3,8 @@
 The failure is injected by wrapping the bench's end-of-second bookkeeping so that it raises
 at a known simulated second; the summary then holds every figure up to that second, names
 the exception and the time, and validates against the schema; the time series written so
-far are whole.
+far are whole. The same for an event of the bench that raises mid-second, in a run and
+in ``insfil serve``.
 """
 
 from __future__ import annotations
@@ -104,3 +105,48 @@ def test_books_that_cannot_be_read_give_the_certain_part(tmp_path, failing_bench
     del summary["error"]
     with pytest.raises(Exception, match="required"):
         validate_summary(summary)
+
+
+BOOM_AT_PS = 1_500_000_000_000  # 1.5 s: mid-second, inside the kernel's run
+
+
+@pytest.fixture
+def event_that_fails(monkeypatch):
+    """An event of the bench that raises at 1.5 s simulated (a board model's bug)."""
+    real = Bench.start
+
+    def boom():
+        raise ModelBug("a handler failed")
+
+    def start(self):
+        real(self)
+        self.kernel.schedule(BOOM_AT_PS, boom)
+
+    monkeypatch.setattr(Bench, "start", start)
+
+
+def test_a_failing_event_mid_second_stops_the_run_at_its_instant(tmp_path, event_that_fails):
+    out = tmp_path / "run"
+    with pytest.raises(ModelBug):
+        execute(load_scenario("stadium_paper", ["run.duration_s=10"]), out, plots=False)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error" and summary["duration_s"] == 1.5
+    assert summary["error"] == {"message": "ModelBug: a handler failed", "at_s": 1.5}
+    validate_summary(summary)
+
+
+def test_serve_keeps_what_it_served_when_a_model_fails(tmp_path, event_that_fails, capsys):
+    gps, out = tmp_path / "gps", tmp_path / "out"
+    rc = cli.main(["serve", "stadium_paper", "--pty", f"gps-out={gps}", "--duration", "10", "--speed", "8",
+                   "--out", str(out), "--no-plots", "--quiet"])
+    assert rc == 1
+    err = capsys.readouterr().err
+    assert "insfil: internal error at 1.500 s simulated: a handler failed" in err
+    assert f"summary.json (status \"error\") in {out}" in err
+    assert not gps.is_symlink()  # the links are removed as on any other end
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error" and summary["error"]["at_s"] == 1.5
+    assert summary["gps"]["fixes"] == 2  # the fixes of epochs 0 s and 1 s came before the failure (a 2 s serve has 2)
+    validate_summary(summary)
+    info = json.loads((out / "run_info.json").read_text())
+    assert info["serve"]["simulated_s"] == 1.5 and info["serve"]["wall_s"] > 0

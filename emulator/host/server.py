@@ -4,7 +4,7 @@ This module sits on top, beside :mod:`emulator.run`: it builds a
 :class:`~emulator.bench.Bench`, wires the chosen endpoints (CONTRACT.md, "Serial
 endpoints") to :class:`~emulator.host.pty.PtyEndpoint` ptys, runs the kernel with a
 :class:`~emulator.host.pacing.PacedRunner`, and writes the run's outputs as ``insfil run``
-does (``summary.json`` with status ``complete`` or ``interrupted``, ``run_info.json`` with
+does (``summary.json`` with status ``complete``, ``interrupted`` or ``error``, ``run_info.json`` with
 the wall-clock facts, ``scenario.resolved.toml``, ``timeseries/``).
 
 Endpoints
@@ -44,7 +44,7 @@ from emulator.host.pacing import PacedRunner, PacingReport
 from emulator.host.pty import DEFAULT_PTY_MODE, PtyEndpoint, Warn, stderr_warning
 from emulator.hw.uart import BaudGenerator, FrameFormat, UartTransmitter, Wire
 from emulator.outputs.timeseries import TimeSeries
-from emulator.run import build_summary, prepare_output_dir, write_json
+from emulator.run import build_summary, error_summary, prepare_output_dir, write_json
 from emulator.scenario import write_resolved
 from emulator.schema import Scenario
 from emulator.sim.clock import QuartzClock
@@ -278,7 +278,12 @@ class Server:
         if not self._opened:
             self.open()
         bench = self.bench
-        report = self.runner.run(bench.duration_ps, stop)
+        t_wall0 = time.monotonic()
+        try:
+            report = self.runner.run(bench.duration_ps, stop)
+        except Exception as exc:  # noqa: BLE001 - a bug in a model: keep what was served (as execute() does)
+            self._keep_after_failure(exc, time.monotonic() - t_wall0)
+            raise
         status = "interrupted" if report.stopped else "complete"
         elapsed = report.end_ps if report.stopped else bench.duration_ps
         bench.finish(elapsed)
@@ -289,6 +294,28 @@ class Server:
         if self.out_dir is not None:
             self._write_outputs(summary, report, elapsed)
         return ServeResult(status, summary, report, self.out_dir, elapsed)
+
+    def _keep_after_failure(self, failure: Exception, wall_s: float) -> None:
+        """summary.json with status "error" (the figures up to the failure), run_info.json,
+        closed time series; the exception is marked for the CLI's one line."""
+        bench = self.bench
+        elapsed = bench.kernel.now
+        report = self.runner.report  # as far as it got
+        report.end_ps = elapsed
+        report.wall_s = wall_s
+        for close in (lambda: bench.finish(elapsed), lambda: self._series.close() if self._series else None):
+            try:
+                close()
+            except Exception:  # noqa: BLE001 - the first failure is the one reported
+                pass
+        self._series = None
+        if self.out_dir is not None:
+            self._write_outputs(error_summary(bench, elapsed, failure), report, elapsed)
+        try:
+            failure.insfil_stopped_at_s = elapsed / PS_PER_S  # type: ignore[attr-defined]
+            failure.insfil_out_dir = self.out_dir  # type: ignore[attr-defined]
+        except AttributeError:
+            pass
 
     def _write_outputs(self, summary: dict[str, Any], report: PacingReport, elapsed_ps: int) -> None:
         out = self.out_dir

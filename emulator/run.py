@@ -134,6 +134,16 @@ def error_summary(bench: Bench, elapsed_ps: int, failure: BaseException) -> dict
     return summary
 
 
+def mark_failure(failure: BaseException, elapsed_ps: int, out_dir: Path | None) -> None:
+    """Tell the CLI's one line about ``failure``: when the run stopped
+    (``insfil_stopped_at_s``) and where its files are (``insfil_out_dir``)."""
+    try:
+        failure.insfil_stopped_at_s = elapsed_ps / PS_PER_S  # type: ignore[attr-defined]
+        failure.insfil_out_dir = out_dir  # type: ignore[attr-defined]
+    except AttributeError:  # an exception type without a __dict__
+        pass
+
+
 def write_json(path: Path, data: Any) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n", encoding="utf-8")
@@ -289,11 +299,7 @@ def execute(
             else:
                 plot_mod.write_plots(out_dir)
     if failure is not None:
-        try:  # for the CLI's one line: when the run stopped, and where its files are
-            failure.insfil_stopped_at_s = elapsed / PS_PER_S  # type: ignore[attr-defined]
-            failure.insfil_out_dir = out_dir  # type: ignore[attr-defined]
-        except AttributeError:
-            pass
+        mark_failure(failure, elapsed, out_dir)
         raise failure
     if caught:
         raise Interrupted(caught[0])

@@ -44,7 +44,7 @@ from emulator.host.pacing import PacedRunner, PacingReport
 from emulator.host.pty import DEFAULT_PTY_MODE, PtyEndpoint, Warn, stderr_warning
 from emulator.hw.uart import BaudGenerator, FrameFormat, UartTransmitter, Wire
 from emulator.outputs.timeseries import TimeSeries
-from emulator.run import build_summary, error_summary, prepare_output_dir, write_json
+from emulator.run import build_summary, error_summary, mark_failure, prepare_output_dir, write_json
 from emulator.scenario import write_resolved
 from emulator.schema import Scenario
 from emulator.sim.clock import QuartzClock
@@ -311,11 +311,7 @@ class Server:
         self._series = None
         if self.out_dir is not None:
             self._write_outputs(error_summary(bench, elapsed, failure), report, elapsed)
-        try:
-            failure.insfil_stopped_at_s = elapsed / PS_PER_S  # type: ignore[attr-defined]
-            failure.insfil_out_dir = self.out_dir  # type: ignore[attr-defined]
-        except AttributeError:
-            pass
+        mark_failure(failure, elapsed, self.out_dir)
 
     def _write_outputs(self, summary: dict[str, Any], report: PacingReport, elapsed_ps: int) -> None:
         out = self.out_dir

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 from fractions import Fraction
 
 import numpy as np
@@ -244,7 +245,7 @@ def abstract_receive(levels: list[int], ratio: float, theta: float, nbits: int) 
     def level(x: float) -> int:
         if x <= 0 or x > end:
             return 1
-        return levels[int(np.ceil(x / 16.0)) - 1]
+        return levels[math.ceil(x / 16.0) - 1]
 
     def tick(n: float) -> float:
         return (n + theta) / ratio
@@ -267,6 +268,11 @@ def abstract_receive(levels: list[int], ratio: float, theta: float, nbits: int) 
     return out
 
 
+#: the receiver phases the brute force tries, as Python floats (the same doubles as numpy's,
+#: at a fraction of the cost per operation)
+PHASES = [float(x) for x in np.linspace(0.0, 0.99, 100)]
+
+
 @functools.lru_cache(maxsize=None)
 def brute_force_window(nbits: int, back_to_back: bool) -> tuple[float, float]:
     """Error-free range of (rx baud / tx baud - 1), by brute force over phase and data.
@@ -287,7 +293,7 @@ def brute_force_window(nbits: int, back_to_back: bool) -> tuple[float, float]:
         seqs = [[a, b] for a in patterns for b in patterns] if back_to_back else [[a] for a in patterns]
         for seq in seqs:
             levels = [1, 1] + [lv for byte in seq for lv in frame_levels(byte)]
-            for theta in np.linspace(0.0, 0.99, 100):
+            for theta in PHASES:
                 got = abstract_receive(levels, ratio, theta, nbits)
                 if [(g, s) for g, s in got] != [(byte, 1) for byte in seq]:
                     return False

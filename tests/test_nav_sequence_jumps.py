@@ -156,12 +156,13 @@ def test_after_the_jumps_normal_frames_are_handled_normally_and_the_run_complete
     # every set went into the filter, which is (still or again) initialised
     assert flt.ekf.fixed.stats.time_updates - updates0 == 50
     assert flt.initialised
-    # the rest of the run completes, cheaply
+    # the rest of the run completes, cheaply: the board is detached, so no set arrives and
+    # the filter takes no step (the bug this guards against took thousands per frame)
     before = steps(bench)
     bench.run()
     bench.finish(bench.duration_ps)
     assert bench.kernel.now == bench.duration_ps
-    assert steps(bench) - before <= 2 * STEPS_PER_FRAME_BOUND * 10 * 45
+    assert steps(bench) - before == 0
     summary = bench.ekf_summary()
     assert summary["enabled"] is True
 

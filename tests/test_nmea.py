@@ -841,4 +841,4 @@ def test_a_negative_speed_or_dilution_is_a_rejected_sentence(body: str) -> None:
     with pytest.raises(NmeaError, match=r"expected a decimal number >= 0"):
         parse_sentence(line)
     unsigned = body.replace("-", "")
-    assert parse_sentence(encode_sentence(unsigned[:5], unsigned[6:].split(","))) is not None  # unsigned: fine
+    assert type(parse_sentence(encode_sentence(unsigned[:5], unsigned[6:].split(",")))).__name__ == body[2:5]  # unsigned: fine

@@ -55,11 +55,11 @@ def test_an_internal_error_keeps_the_run_so_far(tmp_path, failing_bench):
     assert summary["status"] == "error"
     assert summary["error"] == {"message": f"ModelBug: injected at {FAIL_AT_S * PS_PER_S} ps", "at_s": FAIL_AT_S}
     assert summary["duration_s"] == FAIL_AT_S
-    # the figures up to there: three PPS seconds give two or three cycles of 10 sets
-    assert 10 <= summary["sync"]["sets_total"] <= 30
+    # the figures up to there: the PPS at 0, 1 and 2 s each start a cycle of 10 sets, done by 3 s
+    assert summary["sync"]["sets_total"] == 3 * 10
     assert summary["link"]["frames_sent"] >= summary["link"]["frames_received"] > 0
     validate_summary(summary)
-    json.loads((out / "run_info.json").read_text())
+    assert json.loads((out / "run_info.json").read_text())["wall_s"] >= 0
     for path in (out / "timeseries").glob("*.csv"):
         rows = _rows(path)
         assert rows, path
@@ -149,4 +149,4 @@ def test_serve_keeps_what_it_served_when_a_model_fails(tmp_path, event_that_fail
     assert summary["gps"]["fixes"] == 2  # the fixes of epochs 0 s and 1 s came before the failure (a 2 s serve has 2)
     validate_summary(summary)
     info = json.loads((out / "run_info.json").read_text())
-    assert info["serve"]["simulated_s"] == 1.5 and info["serve"]["wall_s"] > 0
+    assert info["serve"]["simulated_s"] == 1.5

@@ -80,7 +80,8 @@ def test_idle_noise_wider_than_a_character_on_the_inertial_to_nav_line_runs() ->
     bench.finish(bench.duration_ps)
     assert bench.up_wire.frames_masked > 0  # the situation arose
     c = bench.nav.counters
-    assert c.sets_received + c.frames_crc_failed > 0
+    # every set sent is either received or counted lost: the noise loses frames, not the books
+    assert 0 < c.sets_received and c.sets_received + c.sets_lost == bench.inertial.sequence
 
 
 @st.composite
@@ -189,9 +190,9 @@ def test_a_7_bit_link_fails_the_inertial_frames_check() -> None:
     bench.run()
     bench.finish(bench.duration_ps)
     c = bench.nav.counters
-    assert c.sets_received < 20
+    # 2 s: 20 frames, each fails its check (bit 7 of some byte is lost); none vanishes
     assert c.frames_crc_failed > 0
-    assert c.sets_received + c.frames_crc_failed >= 15
+    assert c.sets_received + c.frames_crc_failed == 20
 
 
 def test_a_wire_heard_only_by_listeners_keeps_a_bounded_tail_of_frames() -> None:

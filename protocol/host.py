@@ -716,8 +716,13 @@ class SensorParam:
             raise HostFieldError(f"SensorParam value must be finite, got {value!r}", field="mantissa")
         if isinstance(value, float):
             # scaling a double by a power of two is exact, and round() on it is half to
-            # even: the same integer as the Fraction below, without the Fractions
-            return cls(round(math.ldexp(value, -e)), e)
+            # even: the same integer as the Fraction below, without the Fractions (a
+            # product past the doubles' range takes the Fraction, whose integer the
+            # mantissa's range check then refuses)
+            try:
+                return cls(round(math.ldexp(value, -e)), e)
+            except OverflowError:
+                pass
         return cls(round(Fraction(value) / Fraction(2) ** e), e)
 
 

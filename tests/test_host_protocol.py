@@ -984,3 +984,10 @@ def test_docstring_tables_match_the_layouts() -> None:
         assert m is not None, cls.__name__
         rows = re.findall(r"^    (\d+) +(\d+) +(u?int\d+) +(\w+) ", m.group(1), re.MULTILINE)
         assert [(int(o), int(s), t, n) for o, s, t, n in rows] == _code_rows(cls), cls.__name__
+
+
+@pytest.mark.parametrize("value", [1e300, -1e300, 1.7e308])
+def test_a_float_past_the_doubles_range_once_scaled_is_an_out_of_range_mantissa(value: float) -> None:
+    """value * 2**127 overflows a double: the field error, not an OverflowError."""
+    with pytest.raises(HostFieldError, match=r"^SensorParam\.mantissa out of range"):
+        SensorParam.from_value(value, -127)

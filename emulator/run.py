@@ -270,12 +270,14 @@ def execute(
         for sig, h in old_handlers.items():
             signal.signal(sig, h)
         elapsed = bench.duration_ps if status == "complete" else bench.kernel.now
+        closing_failure: Exception | None = None
         for close in (lambda: bench.finish(elapsed), *(f.close for f in (series, trace, captures) if f is not None)):
             try:
                 close()
-            except Exception:  # noqa: BLE001 - after a failure, close the rest; the failure is what gets reported
-                if failure is None:
-                    raise
+            except Exception as exc:  # noqa: BLE001 - close the rest first; the first failure is reported
+                closing_failure = closing_failure or exc
+        if failure is None and closing_failure is not None:
+            raise closing_failure
     if failure is None:
         summary = build_summary(bench, status, elapsed)
     else:

@@ -1031,17 +1031,8 @@ class UartReceiver:
         tx = frames[0].baud
         e_first = frames[0].start_ps
         xt = baud.crystal
-        seg = xt.segment_ps
-        k = e_first // seg
-        xt.phase_at(e_first + seg)  # make sure segments k and k + 1 exist
-        i = k - xt._base  # the segment's list index
-        if i < 0:
-            raise xt._forgotten(f"time {e_first} ps")
-        P = xt._phase[i]
-        R = xt._rate[i]
-        T = k * seg
-        P_next = xt._phase[i + 1]
-        seg_end = T + seg
+        P, R, T, P_next = xt.segment_at(e_first)
+        seg_end = T + xt.segment_ps
         tx_seg = tx.segment_ps
         tx_seg_end = (e_first // tx_seg + 1) * tx_seg
         end_limit = seg_end if seg_end < tx_seg_end else tx_seg_end

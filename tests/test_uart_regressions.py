@@ -215,3 +215,27 @@ def test_a_wire_heard_only_by_listeners_keeps_a_bounded_tail_of_frames() -> None
     per_s = 20 * 100
     assert len(wire.frames) <= per_s * (UNHEARD_KEEP_PS / 10**12 + 0.1)
     assert wire.frames[-1] is heard[-1] and wire.frames[0].end_ps > 30 * 10**12 - UNHEARD_KEEP_PS - 10**10
+
+
+def test_a_sink_that_puts_a_character_on_its_own_line_mid_run_gets_every_character_once() -> None:
+    """A receiver delivering a decoded run one byte at a time hands a byte to a sink that
+    commits another character on the same wire (a half-duplex bus, a local echo): the
+    receiver decodes the line afresh and must neither drop nor repeat the run's rest."""
+    kernel, tx, rx, wire, got = make_link()
+    echo = UartTransmitter(kernel, tx.baud, FrameFormat(), wire, "echo")
+    message = b"ABCDEF"
+    end = tx.write_bytes(message, at_ps=0)
+    sent: list[int] = []
+
+    def sink(t: int, b: int, f: int) -> None:
+        got.append((t, b, f))
+        if len(got) == 2:  # mid-run: the reply goes on the line after the message
+            sent.append(echo.write_bytes(b"Z", at_ps=end + CHAR_PS))
+
+    rx.sink = sink
+    kernel.run()
+    assert sent, "the sink never ran twice"
+    assert bytes(b for _, b, _ in got) == message + b"Z"
+    assert all(f == 0 for _, _, f in got)
+    assert [t for t, _, _ in got] == sorted(t for t, _, _ in got)
+    assert got == reference(wire, rx, FrameFormat(), sent[0] + CHAR_PS)

@@ -1197,15 +1197,20 @@ class UartReceiver:
         self._last_tick = item[1]
         self._prev_clean = item[5]
         self.last_start_tick = item[4]
+        queue = self._queue
+        assert queue is not None
+        i = self._queue_next
         if self.enabled:
             self.bytes_received += 1
             flags = item[3]
             if flags:
                 tally_line_errors(self, flags)
             self.sink(item[0], item[2], flags)  # item[0] is now: the event's time
-        queue = self._queue
-        assert queue is not None
-        i = self._queue_next
+            if self._queue is not queue or self._queue_next != i:
+                # the sink put a character on this receiver's own line and it decoded the
+                # line afresh from this character on: the rest of this run is in that decode
+                self.fast_path -= len(queue) - i
+                return
         if self._pending is None and i < len(queue) and not self.wire.overrides:
             self._queue_next = i + 1
             nxt = queue[i]

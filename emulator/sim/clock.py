@@ -223,6 +223,18 @@ class QuartzClock:
             f"forgotten (forget_before)"
         )
 
+    def _segment_index(self, t_ps: int) -> int:
+        """Index into the held segments of the one holding ``t_ps``, generating segments up
+        to it; a time before 0 or in a forgotten segment raises :class:`ClockRangeError`."""
+        i = t_ps // self.segment_ps - self._base
+        if i < 0:
+            if t_ps < 0:
+                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
+            raise self._forgotten(f"time {t_ps} ps")
+        while len(self._rate) <= i:
+            self._extend()
+        return i
+
     def add_step(self, t_ps: int, ppm: float) -> int:
         """Add ``ppm`` to the frequency offset from the first segment boundary at or after ``t_ps``.
 
@@ -268,25 +280,11 @@ class QuartzClock:
 
     def relative_error_at(self, t_ps: int) -> float:
         """Relative frequency error of the segment holding ``t_ps`` (as modelled, wander included)."""
-        k = t_ps // self.segment_ps - self._base
-        if k < 0:
-            if t_ps < 0:
-                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
-            raise self._forgotten(f"time {t_ps} ps")
-        while len(self._rate) <= k:
-            self._extend()
-        return self._rel_error[k]
+        return self._rel_error[self._segment_index(t_ps)]
 
     def frequency_hz_at(self, t_ps: int) -> Fraction:
         """Exact frequency (as held) of the segment holding ``t_ps``."""
-        k = t_ps // self.segment_ps - self._base
-        if k < 0:
-            if t_ps < 0:
-                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
-            raise self._forgotten(f"time {t_ps} ps")
-        while len(self._rate) <= k:
-            self._extend()
-        return Fraction(self._rate[k] * PS_PER_S, self.unit)
+        return Fraction(self._rate[self._segment_index(t_ps)] * PS_PER_S, self.unit)
 
     # ---- exact conversions
 
@@ -296,15 +294,8 @@ class QuartzClock:
         k = t_ps // seg
         i = k - self._base
         rate = self._rate
-        if i >= len(rate):
-            if t_ps < 0:
-                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
-            while len(rate) <= i:
-                self._extend()
-        elif i < 0:
-            if t_ps < 0:
-                raise ClockRangeError(f"clock {self.name}: time before 0 ({t_ps} ps)")
-            raise self._forgotten(f"time {t_ps} ps")
+        if not 0 <= i < len(rate):  # the hot path is the line below; this one checks or extends
+            i = self._segment_index(t_ps)
         return self._phase[i] + rate[i] * (t_ps - k * seg)
 
     def segment_at(self, t_ps: int) -> tuple[int, int, int, int]:
@@ -312,12 +303,9 @@ class QuartzClock:
         P there, its rate R (phase units per ps) and the phase P_next at its end. Inside it
         ``phase(t) = P + R (t - T)`` and a phase p in [P, P_next) is first reached at
         ``T + ceil((p - P) / R)``: what hot loops inline instead of calling the methods."""
-        self.phase_at(t_ps + self.segment_ps)  # segments k and k + 1 exist (or t is forgotten)
-        k = t_ps // self.segment_ps
-        i = k - self._base
-        if i < 0:
-            raise self._forgotten(f"time {t_ps} ps")
-        return self._phase[i], self._rate[i], k * self.segment_ps, self._phase[i + 1]
+        self._segment_index(t_ps + self.segment_ps)  # segments k and k + 1 exist, as always
+        i = self._segment_index(t_ps)
+        return self._phase[i], self._rate[i], (self._base + i) * self.segment_ps, self._phase[i + 1]
 
     def time_of_phase(self, target: int) -> int:
         """The first picosecond at which the phase reaches ``target`` (>= 0)."""

@@ -711,11 +711,11 @@ class AD7739:
 
     def _timing(self, op: _Operation, k: int) -> Conversion:
         """Conversion ``k`` of ``op`` as scheduled (no code yet)."""
-        start, end, windows, centroid = self._edges(op, k)
-        return Conversion(op.config(k).channel, k, start, end, windows, centroid, scan=op.scan)
+        cfg, start, end, windows, centroid = self._edges(op, k)
+        return Conversion(cfg.channel, k, start, end, windows, centroid, scan=op.scan)
 
-    def _edges(self, op: _Operation, k: int) -> tuple[int, int, tuple[tuple[int, int], ...], int]:
-        """(start, end, sample windows, centroid) of conversion ``k`` of ``op``, ps."""
+    def _edges(self, op: _Operation, k: int) -> tuple[_ChannelConfig, int, int, tuple[tuple[int, int], ...], int]:
+        """(channel config, start, end, sample windows, centroid) of conversion ``k`` of ``op``, ps."""
         cfg = op.config(k)
         s = op.start_edge(k)
         toc = self.mclk.time_of_cycle
@@ -738,7 +738,7 @@ class AD7739:
             total += b - a
             weighted += (a + b) * (b - a)
         centroid = (weighted + total) // (2 * total)  # nearest picosecond
-        return start, toc(s + cfg.cycles), windows, centroid
+        return cfg, start, toc(s + cfg.cycles), windows, centroid
 
     def _sigma_v(self, cfg: _ChannelConfig) -> float:
         t_s = cfg.cycles / float(self._nominal_hz)
@@ -786,8 +786,7 @@ class AD7739:
                 self._mode_common &= ~0xE0  # MD2..0 -> 000, idle
 
     def _complete_conversion(self, op: _Operation, k: int) -> None:
-        start, end, windows, centroid = self._edges(op, k)
-        cfg = op.config(k)
+        cfg, start, end, windows, centroid = self._edges(op, k)
         v = self._measure(cfg, windows)
         noisy = v + self._sigma_v(cfg) * float(self._rng.standard_normal())
         code, over = self._code(cfg, noisy)
@@ -801,8 +800,7 @@ class AD7739:
         self._unread[cfg.channel] = True
 
     def _complete_calibration(self, op: _Operation, k: int) -> None:
-        base = self._timing(op, k)
-        cfg = op.config(k)
+        cfg, _, _, windows, _ = self._edges(op, k)
         fs, bipolar = self._full_scale(cfg.rng)
         lsb = fs / (1 << 23) if bipolar else fs / (1 << 24)
         noise_codes = self._sigma_v(cfg) * float(self._rng.standard_normal()) / lsb
@@ -811,11 +809,11 @@ class AD7739:
         elif op.kind == Mode.ADC_FS_SELF_CAL:
             self._adc_fs = min(max(ADC_FS_CAL_DEFAULT + round(noise_codes), 0), 0xFFFFFF)
         elif op.kind == Mode.CH_ZS_SYSTEM_CAL:
-            v = self._measure(cfg, base.sample_windows_ps)
+            v = self._measure(cfg, windows)
             codes = round(v / lsb + noise_codes)
             self._ch_zs[cfg.channel] = min(max(codes, -(1 << 23)), (1 << 23) - 1) & 0xFFFFFF
         else:
-            v = self._measure(cfg, base.sample_windows_ps) + noise_codes * lsb
+            v = self._measure(cfg, windows) + noise_codes * lsb
             gain = fs / v if v > 0 else float("inf")
             self._ch_fs[cfg.channel] = min(max(int(round(CH_FS_CAL_DEFAULT * min(gain, 16.0))), 0), 0xFFFFFF)
         self._unread[cfg.channel] = True

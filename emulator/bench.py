@@ -36,7 +36,7 @@ from emulator.sim.rng import RandomStreams
 from emulator.sim.time import PS_PER_MS, PS_PER_S, PS_PER_US, seconds
 from firmware_model.inertial import InertialFirmware, InertialFirmwareConfig, SetRecord, nominal_window_offsets_ps
 from firmware_model.mcu import CaptureTimer, Cpu
-from firmware_model.ekf_model import EkfConfig, QFormats
+from firmware_model.ekf_model import EkfConfig, QFormats, model_class
 from firmware_model.nav import AssignedSet, NavFirmware, NavFirmwareConfig, NavFix
 from firmware_model.nav_ekf import FilterTask, SensorScaling
 from firmware_model.nav_host import HostPort
@@ -360,7 +360,7 @@ class SyncMetric:
 
 def ekf_states(model: str) -> int:
     """The state vector's length for ``ekf.model``: 8 (bias-scale) or 12 (exponential)."""
-    return 8 if model == "bias-scale" else 12
+    return len(model_class(model).states)
 
 
 def _round_or_none(x: float | None, digits: int) -> float | None:

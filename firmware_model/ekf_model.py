@@ -865,7 +865,16 @@ class ExponentialModel(SensorModel[S]):
         return nav + [a1, ab1, aeta, a4, g1, gb1, geta, g4], jac, self._process_noise(dt, a4, g4)
 
 
+def model_class(name: str) -> type[SensorModel[Any]]:
+    """The sensor model class named ``name`` (an ``EkfConfig.model``)."""
+    if name == "bias-scale":
+        return BiasScaleModel
+    if name == "exponential":
+        return ExponentialModel
+    raise EkfConfigError(f"EkfConfig.model: {name!r} is not a model ('bias-scale' or 'exponential')")
+
+
 def make_model(config: EkfConfig, arithmetic: Arithmetic[S], formats: QFormats | None = None) -> SensorModel[S]:
     """The sensor model named by ``config.model``, bound to an arithmetic."""
-    cls: type[SensorModel[S]] = BiasScaleModel if config.model == "bias-scale" else ExponentialModel
+    cls: type[SensorModel[S]] = model_class(config.model)
     return cls(config, arithmetic, formats)

@@ -754,3 +754,20 @@ def test_fixed_cycle_counts_are_deterministic_and_per_call(stadium: Drive) -> No
     assert a.measurement_update_cycles_mean() > 2 * a.time_update_cycles_mean()
     assert a.time_update_cycles_max < 2 * a.time_update_cycles_mean()
     assert runs[0].filter.cycles == a.time_update_cycles_total + a.measurement_update_cycles_total
+
+
+@pytest.mark.parametrize("model, n", [("bias-scale", 8), ("exponential", 12)])
+def test_the_summarys_state_count_is_the_filters_own(model: str, n: int) -> None:
+    """summary.json's ``ekf.states`` comes from the model class, so it is the filter's length."""
+    from emulator.bench import ekf_states
+    from firmware_model.ekf_model import model_class
+
+    f = NavigationEkf.float64(EkfConfig(model=model))
+    assert ekf_states(model) == len(f.model.state_names) == len(model_class(model).states) == n
+
+
+def test_an_unknown_model_name_is_refused_by_name() -> None:
+    from firmware_model.ekf_model import EkfConfigError, model_class
+
+    with pytest.raises(EkfConfigError, match="'kalman' is not a model"):
+        model_class("kalman")

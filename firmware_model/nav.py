@@ -324,21 +324,18 @@ class NavFirmware:
         cfg = self.cfg
         c = self.counters
         self.cpu.task(t_handler_ps, cfg.frame_handler_cycles, "frame")
-        ticks = self.timer.ticks_at(t_handler_ps)
         # sequence bookkeeping (16-bit, unwrapped here)
-        jump = False
-        if self._last_seq is None:
+        gap = None if self._last_seq is None else (frame.sequence - self._last_seq) % 65536
+        slack = SEQUENCE_SLACK_CYCLES * cfg.sets_per_cycle
+        # the same frame again, or behind: an old frame again, unless implausibly far behind
+        if gap is not None and (gap == 0 or (gap > 32768 and 65536 - gap <= slack)):
+            c.sets_duplicated += 1
+            return
+        ticks = self.timer.ticks_at(t_handler_ps)
+        if gap is None:
             self._seq_unwrapped = frame.sequence
         else:
-            gap = (frame.sequence - self._last_seq) % 65536
-            if gap == 0:
-                c.sets_duplicated += 1
-                return
-            slack = SEQUENCE_SLACK_CYCLES * cfg.sets_per_cycle
-            if gap > 32768:  # behind: an old frame again, unless implausibly far behind
-                if 65536 - gap <= slack:
-                    c.sets_duplicated += 1
-                    return
+            if gap > 32768:
                 jump = True
             else:
                 # at most one set per period since the last one, plus the slack
@@ -357,7 +354,7 @@ class NavFirmware:
         self._last_seq_ticks = ticks
         c.sets_received += 1
         seq = self._seq_unwrapped
-        base = self._assign_base(frame, seq, t_handler_ps)
+        base = self._assign_base(frame, seq, ticks)
         if base is None:
             return
         offs = cfg.window_offsets_ps
@@ -377,14 +374,15 @@ class NavFirmware:
             c0, s0 = self._single_anchor
             self._single_anchor = (c0, s0 + slip)
 
-    def _assign_base(self, frame: SampleSetFrame, seq: int, t_handler_ps: int) -> int | None:
+    def _assign_base(self, frame: SampleSetFrame, seq: int, ticks: int) -> int | None:
+        """The GPS time (ps) the set's windows are assigned from, or None before there is one;
+        ``ticks`` is the capture timer's unwrapped count when the frame's handler ran."""
         cfg = self.cfg
         T = cfg.set_period_ps
         mode = self.mode
         timer_extra = cfg.timer_entry_nominal_ps
         if mode == "pps-timestamp":
-            count = self.timer.ticks_at(t_handler_ps)
-            return self.timebase.to_gps_ps(count) - cfg.pipeline_delay_ps
+            return self.timebase.to_gps_ps(ticks) - cfg.pipeline_delay_ps
         if mode == "single":
             if self._single_anchor is None:
                 return None

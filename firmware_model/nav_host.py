@@ -78,7 +78,7 @@ class HostPort:
         self.messages_sent = 0
         self.messages_dropped = 0
         self.bytes_dropped = 0
-        self._char_ps = tx.fmt.bits_per_frame * 10**12 / float(tx.baud.nominal_baud)
+        self._char_ps = float(tx.fmt.bits_per_frame * tx.baud.bit_time_ps())  # nominal character time
         self._sets = 0
 
     @property
@@ -91,8 +91,8 @@ class HostPort:
 
     def send(self, t_ps: int, data: bytes) -> None:
         at = max(t_ps, self.tx.kernel.now)
-        queued_ps = max(0, self.tx.last_end_ps - at)
-        if (queued_ps + len(data) * self._char_ps) > TX_RING_BYTES * self._char_ps:
+        queued_ps = max(0, self.tx.idle_at() - at)  # what the ring still holds, in line time
+        if queued_ps + len(data) * self._char_ps > TX_RING_BYTES * self._char_ps:
             self.messages_dropped += 1
             self.bytes_dropped += len(data)
             return

@@ -4,6 +4,7 @@
     python benchmarks/run.py kernel uart
     python benchmarks/run.py uart_batched --repeat 9
     python benchmarks/run.py full sweep --repeat 3   # medians of whole runs, of J=2/J=1 pairs
+    python benchmarks/run.py floor --repeat 3        # a run's fixed cost, and the ceiling it sets
 
 Figures: kernel events/s (a bare schedule/run loop), UART bytes/s through
 transmitter -> wire -> sampling receiver on the fast path, and (once the boards exist)
@@ -152,6 +153,40 @@ def bench_full() -> dict[str, float]:
     }
 
 
+def _wall_of(argv: list[str], env: dict[str, str]) -> float:
+    import subprocess
+
+    t0 = time.perf_counter()
+    subprocess.run(argv, check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def bench_floor() -> dict[str, float]:
+    """Where the whole-process time of a run goes before and besides the simulation, and the
+    real-time factors that follow from it: the interpreter's start, numpy's import, a run
+    of 0.1 s (imports, scenario, bench, outputs: the fixed cost of every run) and the 600 s
+    runs less that fixed cost. ``realtime_factor_ceiling_*`` is 600 s / the fixed cost: what
+    no speed-up of the simulation can pass without a faster start."""
+    import tempfile
+
+    env = _child_env()
+    _warm_up(env)
+    out: dict[str, float] = {
+        "interpreter_start_wall_s": _wall_of([sys.executable, "-c", "pass"], env),
+        "numpy_import_wall_s": _wall_of([sys.executable, "-c", "import numpy"], env),
+    }
+    for label, override in (("ekf_exponential", "ekf.model=exponential"), ("ekf_off", "ekf.enabled=false")):
+        with tempfile.TemporaryDirectory() as d:
+            fixed = _wall_of([sys.executable, "-m", "emulator.cli", "run", "stadium_paper", "--quiet", "--no-plots",
+                              "--set", "run.duration_s=0.1", "--set", override, "--out", d], env)
+        whole, _ = _insfil_run("stadium_paper", [override])
+        out[f"fixed_cost_wall_s_{label}"] = fixed
+        out[f"simulation_wall_s_{label}"] = whole - fixed
+        out[f"realtime_factor_of_simulation_alone_{label}"] = 600.0 / (whole - fixed)
+        out[f"realtime_factor_ceiling_{label}"] = 600.0 / fixed
+    return out
+
+
 def bench_memory() -> dict[str, float]:
     """Peak RSS of urban_tunnel stretched to 1 h and 4 h (INSFIL_BENCH_HOURS="1,4,24" to choose)."""
     hours = [float(h) for h in os.environ.get("INSFIL_BENCH_HOURS", "1,4").split(",")]
@@ -266,13 +301,13 @@ def bench_instructions(seconds: float = 60.0) -> dict[str, float]:
 
 BENCHES = {
     "kernel": bench_kernel, "uart": bench_uart, "uart_batched": bench_uart_batched, "ekf": bench_ekf,
-    "full": bench_full, "sweep": bench_sweep, "memory": bench_memory, "instructions": bench_instructions,
+    "full": bench_full, "floor": bench_floor, "sweep": bench_sweep, "memory": bench_memory, "instructions": bench_instructions,
 }
 
 
 #: benchmarks quick enough to repeat by default; a figure is the median of the repeats
 #: (this machine is a VM whose neighbours make single runs vary by +-25 %). The others
-#: (full, sweep, memory) run once unless --repeat is given.
+#: (full, floor, sweep, memory) run once unless --repeat is given.
 REPEATED = {"kernel", "uart", "uart_batched", "ekf"}
 #: figures that get a median, min and max over repeats
 _RATE_MARKS = ("_per_s", "realtime_factor", "wall_s", "speedup", "scaling")
@@ -300,7 +335,7 @@ def main() -> int:
     ap.add_argument("which", nargs="*", help=f"benchmarks to run, of {sorted(BENCHES)} (default: all)")
     ap.add_argument("--repeat", type=int, default=None, metavar="N",
                     help="runs of each benchmark; figures are their median, with min and max "
-                         "(default: 5 for kernel, uart, uart_batched and ekf; 1 for full, sweep and memory)")
+                         "(default: 5 for kernel, uart, uart_batched and ekf; 1 for full, floor, sweep and memory)")
     args = ap.parse_args()
     which = args.which or list(BENCHES)
     unknown = [w for w in which if w not in BENCHES]

@@ -735,17 +735,22 @@ class UartTransmitter:
         self.wire.carry(frame)
         return start
 
-    def _place(self, at_ps: int | None) -> tuple[int, int]:
-        """(start tick, start time) of a frame written now (or at ``at_ps``)."""
+    def _start_tick(self, at_ps: int | None) -> tuple[int, bool]:
+        """(start tick, busy) of a frame written now (or at ``at_ps``): busy, it follows the
+        previous frame back to back; idle, it starts at the next bit boundary."""
         now = self.kernel.now if at_ps is None else at_ps
         if now < self.last_end_ps:
-            # busy: the frame follows the previous one back to back
-            return self._next_free_tick, self.last_end_ps
+            return self._next_free_tick, True
         n = self.baud.tick_at_or_after(now)
         n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT  # next bit boundary
         if n < self._next_free_tick:
             n = self._next_free_tick
-        return n, self.baud.tick_time(n)
+        return n, False
+
+    def _place(self, at_ps: int | None) -> tuple[int, int]:
+        """(start tick, start time) of a frame written now (or at ``at_ps``)."""
+        n, busy = self._start_tick(at_ps)
+        return n, (self.last_end_ps if busy else self.baud.tick_time(n))
 
     def write_bytes(self, data: bytes, at_ps: int | None = None) -> int:
         """Queue several bytes (at ``at_ps`` or now); returns the time (ps) the last stop bit ends.
@@ -771,27 +776,13 @@ class UartTransmitter:
             data = data.translate(_DATA_MASK_TABLES[self._data_mask])
         wire = self.wire
         if wire.plain():
-            # the first character as write() and carry() commit it on a plain wire, but
-            # the receiver hears of the message at its last character (below)
-            n0, start = self._place(at_ps)
-            end_tick = n0 + self._ticks_per_frame
-            end = self.baud.tick_time(end_tick)
-            first = Frame(self.baud, n0, self._levels[data[0]], data[0], start, end, False)
-            first.clean_before = not (wire._last_end == start and wire._last_level == 0)
-            wire.frames.append(first)
-            wire._last_end = end
-            wire._last_level = first.levels[-1]
-            wire.frames_sent += 1
-            self.bytes_sent += 1
-            self._next_free_tick = end_tick
-            self.last_end_ps = end
-        else:
-            self._burst = True
-            try:
-                self._burst_last = False
-                self.write(data[0], at_ps)
-            finally:
-                self._burst = False
+            return self._write_plain(data, at_ps)
+        self._burst = True
+        try:
+            self._burst_last = False
+            self.write(data[0], at_ps)
+        finally:
+            self._burst = False
         # The rest follow back to back (the same arithmetic as write(), inlined: hot path)
         baud = self.baud
         num, den, pn, pd = baud._num, baud._den, baud._phase_num, baud._phase_den
@@ -802,55 +793,6 @@ class UartTransmitter:
         n0 = self._next_free_tick
         start = self.last_end_ps
         last = n - 1
-        if wire.plain():
-            # a wire without faults, monitors, listeners or forced levels: carry() reduced
-            # to what it does then (the same effects, in the same order)
-            frames = wire.frames
-            rx = wire.receiver
-            # the receiver hears of the message at its last character (all of them are
-            # committed at this instant, so it decodes what it would have one by one)
-            # time_of_phase() on the crystal's current segment, inlined (its own code runs
-            # when an instant falls outside that segment)
-            xt = baud.crystal
-            seg_lo = seg_hi = 0
-            seg_rate = 1
-            seg_base = 0
-            # frame 1 follows frame 0 back to back: the line was low just before it only if
-            # frame 0 ended low; every later one follows a character from the level table,
-            # which ends in its (mark) stop bits
-            clean_first = not (wire._last_end == start and wire._last_level == 0)
-            append = frames.append
-            frame = None
-            for i in range(1, n):
-                end_tick = n0 + tpf
-                target = -((-(-((-end_tick * num) // den)) * pn) // pd)
-                if seg_lo <= target < seg_hi:
-                    end = seg_base - ((seg_lo - target) // seg_rate)
-                else:
-                    end = time_of_phase(target)
-                    k = xt._k  # a list index: segment xt._base + k
-                    if k + 1 < len(xt._phase):
-                        seg_lo, seg_hi = xt._phase[k], xt._phase[k + 1]
-                        seg_rate = xt._rate[k]
-                        seg_base = (xt._base + k) * xt.segment_ps
-                b = data[i]
-                frame = Frame(baud, n0, levels[b], b, start, end, i == last)
-                append(frame)
-                n0 = end_tick
-                start = end
-            if not clean_first:
-                frames[len(frames) - (n - 1)].clean_before = False
-            wire._last_end = start
-            wire._last_level = frame.levels[-1]
-            self._next_free_tick = n0
-            self.last_end_ps = start
-            if rx is not None:
-                rx.on_frame(frame)
-            else:
-                wire.forget_unheard(start)
-            wire.frames_sent += n - 1
-            self.bytes_sent += n - 1
-            return start
         for i in range(1, n):
             b = data[i]
             end_tick = n0 + tpf
@@ -865,6 +807,58 @@ class UartTransmitter:
             n0, start = end_tick, end
         return self.last_end_ps
 
+    def _write_plain(self, data: bytes, at_ps: int | None) -> int:
+        """:meth:`write_bytes` on a plain wire (no faults, monitors, listeners or forced
+        levels), where :meth:`Wire.carry` reduces to queueing the frame: the same frames, with
+        the same arithmetic as :meth:`write`, in one loop. The receiver hears of the message
+        at its last character (all of them are committed at this instant, so it decodes what
+        it would have one by one). Returns the time the last stop bit ends."""
+        wire = self.wire
+        baud = self.baud
+        num, den, pn, pd = baud._num, baud._den, baud._phase_num, baud._phase_den
+        crystal = baud.crystal
+        tpf = self._ticks_per_frame
+        levels = self._levels
+        append = wire.frames.append
+        n = len(data)
+        last = n - 1
+        n0, start = self._place(at_ps)
+        # the line was low just before the first character only if the previous one ended
+        # low where this one starts; every later one follows a stop bit of the level table
+        clean_first = not (wire._last_end == start and wire._last_level == 0)
+        # time_of_phase() on the crystal's current segment, inlined: phase p in [P, P_next)
+        # is first reached at T + ceil((p - P) / R); the method runs outside the segment
+        P = P_next = T = 0
+        R = 1
+        frame = None
+        for i in range(n):
+            end_tick = n0 + tpf
+            target = -((-(-((-end_tick * num) // den)) * pn) // pd)  # tick_time(end_tick)'s phase
+            if P <= target < P_next:
+                end = T - ((P - target) // R)
+            else:
+                end = crystal.time_of_phase(target)
+                P, R, T, P_next = crystal.segment_at(end)
+            b = data[i]
+            frame = Frame(baud, n0, levels[b], b, start, end, i == last)
+            append(frame)
+            n0 = end_tick
+            start = end
+        assert frame is not None
+        if not clean_first:
+            wire.frames[-n].clean_before = False
+        wire._last_end = start
+        wire._last_level = frame.levels[-1]
+        wire.frames_sent += n
+        self.bytes_sent += n
+        self._next_free_tick = n0
+        self.last_end_ps = start
+        if wire.receiver is not None:
+            wire.receiver.on_frame(frame)
+        else:
+            wire.forget_unheard(start)
+        return start
+
     def write_burst(self, data: bytes, at_ps: int | None = None) -> int:
         """Queue a whole message: the same line as :meth:`write_bytes`; when nobody is
         attached to the wire (no receiver, no listener) only the burst's end is computed,
@@ -872,14 +866,7 @@ class UartTransmitter:
         wire = self.wire
         if wire.receiver is not None or wire.listeners or not data:
             return self.write_bytes(data, at_ps)
-        now = self.kernel.now if at_ps is None else at_ps
-        if now < self.last_end_ps:
-            n = self._next_free_tick
-        else:
-            n = self.baud.tick_at_or_after(now)
-            n = -((-n) // TICKS_PER_BIT) * TICKS_PER_BIT
-            if n < self._next_free_tick:
-                n = self._next_free_tick
+        n, _ = self._start_tick(at_ps)  # the start time itself is not needed: one conversion saved
         end_tick = n + self._ticks_per_frame * len(data)
         self._next_free_tick = end_tick
         self.last_end_ps = self.baud.tick_time(end_tick)

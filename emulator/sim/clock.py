@@ -303,8 +303,8 @@ class QuartzClock:
         P there, its rate R (phase units per ps) and the phase P_next at its end. Inside it
         ``phase(t) = P + R (t - T)`` and a phase p in [P, P_next) is first reached at
         ``T + ceil((p - P) / R)``: what hot loops inline instead of calling the methods."""
-        self._segment_index(t_ps + self.segment_ps)  # segments k and k + 1 exist, as always
         i = self._segment_index(t_ps)
+        self._segment_index(t_ps + self.segment_ps)  # segment k + 1 exists too, as always
         return self._phase[i], self._rate[i], (self._base + i) * self.segment_ps, self._phase[i + 1]
 
     def time_of_phase(self, target: int) -> int:

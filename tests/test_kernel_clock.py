@@ -230,3 +230,18 @@ def test_a_day_of_cycles_has_no_accumulated_rounding():
     day = simtime.seconds(86_400)
     assert clk.cycles_at(day) == 11_059_200 * 86_400
     assert clk.time_of_cycle(11_059_200 * 86_400) == day
+
+
+def test_every_conversion_refuses_a_negative_or_forgotten_time_naming_that_time() -> None:
+    clk = QuartzClock("x", 11_059_200, offset_ppm=30)
+    seg = clk.segment_ps
+    clk.phase_at(5 * seg)
+    clk.forget_before(3 * seg)
+    t_old = 2 * seg + 7
+    for convert in (clk.phase_at, clk.segment_at, clk.relative_error_at, clk.frequency_hz_at, clk.cycles_at):
+        with pytest.raises(ClockRangeError, match=f"time {t_old} ps lies before {3 * seg} ps"):
+            convert(t_old)
+        with pytest.raises(ClockRangeError, match=r"time before 0 \(-1 ps\)"):
+            convert(-1)
+    P, R, T, P_next = clk.segment_at(3 * seg + 1)  # the oldest segment still held
+    assert T == 3 * seg and P == clk.phase_at(T) and P_next == clk.phase_at(T + seg) and R > 0

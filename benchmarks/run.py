@@ -167,8 +167,6 @@ def bench_floor() -> dict[str, float]:
     of 0.1 s (imports, scenario, bench, outputs: the fixed cost of every run) and the 600 s
     runs less that fixed cost. ``realtime_factor_ceiling_*`` is 600 s / the fixed cost: what
     no speed-up of the simulation can pass without a faster start."""
-    import tempfile
-
     env = _child_env()
     _warm_up(env)
     out: dict[str, float] = {
@@ -176,9 +174,7 @@ def bench_floor() -> dict[str, float]:
         "numpy_import_wall_s": _wall_of([sys.executable, "-c", "import numpy"], env),
     }
     for label, override in (("ekf_exponential", "ekf.model=exponential"), ("ekf_off", "ekf.enabled=false")):
-        with tempfile.TemporaryDirectory() as d:
-            fixed = _wall_of([sys.executable, "-m", "emulator.cli", "run", "stadium_paper", "--quiet", "--no-plots",
-                              "--set", "run.duration_s=0.1", "--set", override, "--out", d], env)
+        fixed, _ = _insfil_run("stadium_paper", ["run.duration_s=0.1", override])
         whole, _ = _insfil_run("stadium_paper", [override])
         out[f"fixed_cost_wall_s_{label}"] = fixed
         out[f"simulation_wall_s_{label}"] = whole - fixed

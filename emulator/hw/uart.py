@@ -1193,7 +1193,7 @@ class UartReceiver:
             if flags:
                 tally_line_errors(self, flags)
             self.sink(item[0], item[2], flags)  # item[0] is now: the event's time
-            if self._queue is not queue or self._queue_next != i:
+            if self._queue is not queue:
                 # the sink put a character on this receiver's own line and it decoded the
                 # line afresh from this character on: the rest of this run is in that decode
                 self.fast_path -= len(queue) - i

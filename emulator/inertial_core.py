@@ -11,7 +11,9 @@ Wiring
   model's ``power_on(already_running=True)``): the firmware's boot runs until it first
   waits, all its port activity at t = 0, and that cycle is ``base``.
 * P1 -> :class:`emulator.hw.ad7739_pins.AD7739Pins` (P1.0 SCLK, P1.1 DIN, P1.3 /CS,
-  P1.4 /RESET): every port write is a pin change at its instant; DOUT -> P1.2.
+  P1.4 /RESET): every port write that changes SCLK, /CS or /RESET is a pin change at its
+  instant, with DIN as the latch holds it then (the chip samples DIN only at SCLK's rise,
+  so a write of DIN alone has nothing for it to do); DOUT -> P1.2.
 * /RDY -> P3.2 (/INT0): at the end of every transaction (/CS rising; after every byte for a
   firmware that keeps /CS low) the pin is set to the chip's RDY level, and its next falling
   edge (:meth:`AD7739.next_rdy_low_after`) is queued in the core at its machine cycle.
@@ -66,6 +68,8 @@ SCON, SBUF = 0x98, 0x99
 RI = 0x01
 #: the bundled firmware's counters (docs/firmware.md), little-endian 16-bit
 COUNTER_ADDRESSES = {"starts_received": 0x1A, "mid_cycle_starts": 0x1C, "free_run_entries": 0x1E}
+#: P1 bits whose change the board acts on: SCLK (P1.0), /CS (P1.3), /RESET (P1.4)
+P1_WATCHED = 0x19
 #: machine cycles the boot may take before the board is "already running" at t = 0
 BOOT_LIMIT_MACHINE_CYCLES = 500_000
 
@@ -113,6 +117,11 @@ class InertialCoreBoard:
         self._bundled_layout = image.contains(CONFIG_ADDRESS) and image.code[CONFIG_ADDRESS:CONFIG_ADDRESS + 3] == CONFIG_MAGIC
         self.core = Mcs51(on_port_write=self._port_write, on_serial_tx=self._serial_tx)
         self.core.load([(a, image.code[a:b]) for a, b in image.ranges])
+        # the AD7739 acts on SCLK, /CS and /RESET; DIN is sampled at SCLK's rise and rides
+        # with those writes. P0, P2, P3 carry nothing the board reads.
+        self.core.watch_port(1, P1_WATCHED)
+        for port in (0, 2, 3):
+            self.core.watch_port(port, 0)
         self.core.add_breakpoint(SERIAL_VECTOR)
         self.pins = AD7739Pins(adc)
         adc.on_read = self._adc_read
@@ -406,12 +415,11 @@ class InertialCoreBoard:
     def _port_write(self, port: int, value: int, k: int) -> None:
         if port != 1:
             return
-        t = self.time_of(k)
         pins = self.pins
         before = pins.bytes_transferred
         was_selected = not pins.cs
         cs = (value >> 3) & 1
-        pins.drive(t, cs=cs, sclk=value & 1, din=(value >> 1) & 1, reset_n=(value >> 4) & 1)
+        pins.drive_at(k, self.time_of, cs, value & 1, (value >> 1) & 1, (value >> 4) & 1)
         dout = pins.dout
         if dout != self._dout:
             self._dout = dout
@@ -422,12 +430,12 @@ class InertialCoreBoard:
             self._cs_toggles = True
             if self._bytes_since_rdy:
                 self._bytes_since_rdy = 0
-                self._after_spi_byte(t, k)
+                self._after_spi_byte(self.time_of(k), k)
         elif pins.bytes_transferred != before:
             if self._cs_toggles:
                 self._bytes_since_rdy += 1
             else:  # a firmware that keeps /CS low: after every byte
-                self._after_spi_byte(t, k)
+                self._after_spi_byte(self.time_of(k), k)
 
     def _after_spi_byte(self, t: int, k: int) -> None:
         """The chip took a byte at t (core boundary k): /RDY's level now, and its next fall

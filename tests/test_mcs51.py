@@ -8,6 +8,8 @@ read back from the core.
 from __future__ import annotations
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from emulator.hw.errors import HardwareError
 from emulator.hw.mcs51 import (
@@ -626,6 +628,77 @@ def test_board_can_answer_a_port_edge_from_the_callback_bit_banged_spi():
     assert c.read_iram(0x30, 1)[0] == word
     # SETB ends 1 + 1 + 1 cycles into each 6-cycle iteration that starts at 1 + 6k (MOV R7 = 1)
     assert edges == [1 + 6 * k + 2 for k in range(8)]
+
+
+_SPI_READ = bytes([
+    0x7F, 0x08,              # MOV R7,#8
+    0xC2, 0x90,              # loop: CLR P1.0     (SCLK falls at its end: the next DOUT bit)
+    0xA2, 0x92,              # MOV C,P1.2         (DOUT)
+    0x33,                    # RLC A
+    0xD2, 0x90,              # SETB P1.0
+    0xDF, 0xF7,              # DJNZ R7,loop
+    0xF5, 0x30,              # MOV 30h,A
+    0xD2, 0x88,              # SETB IT0           (INT0 on the falling edge)
+    0x75, 0xA8, 0x81,        # MOV IE,#81h        (INT0)
+    0x80, 0xFE])             # SJMP $             (a wait loop, skipped)
+
+
+def _spi_read(word: int, *, from_callback: bool) -> tuple:
+    """_SPI_READ with DOUT (P1.2) given at each SCLK fall: from inside on_port_write (applied
+    at once) or queued ahead at the same cycles (the queue); a late INT0 edge ends it."""
+    bits = [(word >> (7 - i)) & 1 for i in range(8)]
+    # LJMP (2) and MOV R7 (1), then 6-cycle iterations; CLR ends 1 cycle into each
+    falls = [3 + 6 * k + 1 for k in range(8)]
+    c = Mcs51()
+    got = []
+
+    def on_port(port, latch, cycle):
+        if port == 1 and not latch & 1:
+            got.append(cycle)
+            if from_callback:
+                c.set_pin(1, 2, bits[len(got) - 1], cycle)
+
+    c.on_port_write = on_port
+    c.load([(0, bytes([0x02, 0x00, 0x40])), (0x03, bytes([0x32])), (0x40, _SPI_READ)])  # LJMP; RETI at INT0
+    if not from_callback:
+        for k, b in zip(falls, bits):
+            c.set_pin(1, 2, b, k)
+    c.set_pin(3, 2, 0, 5000)
+    r = c.run(6000)
+    return (got, c.read_iram(0, 256), c.cycle, c.instructions, c.pc, r.status, c.stats())
+
+
+@given(st.integers(0, 255))
+def test_a_pin_given_from_the_port_callback_is_what_the_queue_gives(word):
+    """set_pin from inside on_port_write for the writing instruction's end is applied at once
+    (the fast loop goes on); the trace, RAM and counters equal those of the same levels
+    queued ahead, wait-loop skipping included."""
+    direct = _spi_read(word, from_callback=True)
+    queued = _spi_read(word, from_callback=False)
+    assert direct == queued
+    assert direct[1][0x30] == word
+    assert direct[0] == [3 + 6 * k + 1 for k in range(8)]
+    assert direct[-1]["interrupts_taken"] == 1 and direct[-1]["wait_skipped_cycles"] > 4000
+
+
+def test_watch_port_calls_back_only_for_the_watched_bits():
+    code = bytes([
+        0xC2, 0x91,              # CLR P1.1   (not watched)
+        0xC2, 0x90,              # CLR P1.0   (watched: the latch shows P1.1 low too)
+        0xD2, 0x91,              # SETB P1.1
+        0xD2, 0x90,              # SETB P1.0
+        0x75, 0xA0, 0x00,        # MOV P2,#0  (P2 not watched at all)
+        0x80, 0xFE])
+    seen = []
+    c = core_with(code, on_port_write=lambda p, v, t: seen.append((p, v, t)))
+    c.watch_port(1, 0x01)
+    c.watch_port(2, 0)
+    run_to(c, len(code) - 2)
+    assert seen == [(1, 0xFC, 2), (1, 0xFF, 4)]
+    assert c.port_latch(2) == 0x00
+    for bad in ((4, 0xFF), (1, 0x100), (1, -1), (1, True)):
+        with pytest.raises(Mcs51UsageError):
+            c.watch_port(*bad)
 
 
 def test_gate_counts_only_while_int0_is_high_and_counter_mode_counts_t0_edges():

@@ -28,6 +28,10 @@ from emulator.hw.ad7739 import AD7739
 __all__ = ["AD7739Pins"]
 
 
+def _same(t: int) -> int:
+    return t
+
+
 class AD7739Pins:
     """Pin-level front end of one AD7739 (see the module docstring)."""
 
@@ -48,10 +52,17 @@ class AD7739Pins:
 
     def drive(self, t_ps: int, *, cs: int, sclk: int, din: int, reset_n: int = 1) -> None:
         """The pins' levels from ``t_ps`` on (0 or 1 each); returns nothing, see :attr:`dout`."""
+        self.drive_at(t_ps, _same, cs, sclk, din, reset_n)
+
+    def drive_at(self, k: int, time_of: Callable[[int], int], cs: int, sclk: int, din: int,
+                 reset_n: int = 1) -> None:
+        """:meth:`drive` for a board that counts its own time: the levels from its instant
+        ``k`` on, ``time_of(k)`` the picosecond instant, asked only when the chip acts on it
+        (a completed byte, /RESET falling), not at every SCLK edge."""
         if reset_n != self.reset_n:
             self.reset_n = reset_n
             if not reset_n:
-                self.adc.reset(t_ps)
+                self.adc.reset(time_of(k))
                 self._bits = self._shift = 0
                 self._out = 0x00
         if cs != self.cs:
@@ -77,6 +88,7 @@ class AD7739Pins:
         if self._bits == 8:
             byte = self._shift
             self._bits = self._shift = 0
+            t_ps = time_of(k)
             out = self.adc.spi_transfer(t_ps, bytes((byte,)))[0]
             self.bytes_transferred += 1
             self._out = self.adc.dout_byte()

@@ -70,7 +70,14 @@ Board interface (small on purpose)
     the board drives P<port>.<bit> from ``cycle`` on (``cycle >= core.cycle``). Use it for
     AD7739 DOUT/RDY (INT0 on P3.2) etc. It is queued: inputs may be given ahead of time, and
     it may be called from inside ``on_port_write`` (e.g. the next DOUT bit at an SCLK edge's
-    cycle: the next instruction sees it).
+    cycle: the next instruction sees it). Given from inside ``on_port_write`` for that
+    write's cycle, on a pin whose change raises no event (not P3, not P1.1 = T2EX), with no
+    earlier input still queued, the level is applied at once instead of queued: the same
+    reads and counts, without stopping the fast loop (a test compares the two).
+``core.watch_port(port, mask)``
+    ``on_port_write`` for P<port> only when a latch bit in ``mask`` changes (default 0xFF);
+    the latch value it passes carries the other bits (a chip that samples DIN at SCLK's
+    edge needs SCLK watched, not DIN).
 ``on_serial_tx(byte, write_cycle, start_cycle, bit_cycles)``
     called when firmware writes SBUF; ``write_cycle`` is the end of the writing instruction
     (timer-1 overflows from then on count). ``start_cycle`` is when the start bit begins (S1P1

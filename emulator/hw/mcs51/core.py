@@ -96,6 +96,7 @@ class Mcs51:
         self._BLK = [0]      # set by RETI and IE/IP writes: no interrupt poll after this one
         self._BP = [None]    # set by a breakpoint trap
         self._sphw = [0x07]
+        self._watch = [0xFF] * 4  # latch bits whose change calls on_port_write (watch_port)
         self._breakpoints: set[int] = set()
         self._wait_info: dict[int, tuple[int, int]] = {}
         self._wait_pcs: set[int] = set()
@@ -214,7 +215,7 @@ class Mcs51:
 
         for i, a in enumerate(PORTS):
             srd[a] = port_reader(a, i)
-            swr[a] = (lambda i, a: (lambda v, n: self._w_port(i, a, v, n)))(i, a)
+            swr[a] = self._port_writer(i, a)
         srd[PSW] = lambda latch: (sfr[PSW] & 0xFE) | (bin(sfr[ACC]).count("1") & 1)
         for a in (TL0, TH0, TL1, TH1):
             srd[a] = (lambda a: (lambda latch: self._r_timer(a)))(a)
@@ -432,6 +433,7 @@ class Mcs51:
         self._ev: dict[str, tuple[int, object]] = {}
         self._inputs: list = []
         self._in_seq = 0
+        self._write_end = -1             # inside on_port_write: the writing instruction's end
         self._tb = [0, 0]
         self._trun = [False, False]
         self._t1_ovf = 0
@@ -463,6 +465,7 @@ class Mcs51:
         if isinstance(until, bool) or not isinstance(until, int):
             raise Mcs51UsageError(f"run(until=...) takes an integer machine cycle, got {until!r}")
         self._limit = until
+        self._write_end = -1
         self._stop_wait = stop_when_waiting
         self._wait_seen = None
         self._bp_resume = self.pc in self._breakpoints
@@ -513,6 +516,7 @@ class Mcs51:
         Returns None when something executed, else the :class:`RunResult` that stopped it.
         """
         self._limit = 1 << 62
+        self._write_end = -1
         self._stop_wait = True
         self._bp_resume = True
         self._W[0] = None
@@ -870,6 +874,18 @@ class Mcs51:
         """
         if port not in (0, 1, 2, 3) or bit not in range(8):
             raise Mcs51UsageError(f"no pin P{port}.{bit} (ports 0..3, bits 0..7)")
+        if cycle == self._write_end and port != 3 and (port, bit) != (1, 1):
+            q = self._inputs
+            if not q or q[0][0] > cycle:
+                # From inside on_port_write, for the end of the writing instruction, on a pin
+                # whose change raises no event (not P3, not T2EX): applied now. Every read by
+                # an instruction starting at or after ``cycle`` sees it, as it would through
+                # the queue, and the fast loop goes on (the queue would stop it for nothing).
+                m = 1 << bit
+                ext = self._ext
+                ext[port] = (ext[port] | m) if level else (ext[port] & ~m & 0xFF)
+                self._ev_count += 1          # as the queue counts an applied input
+                return
         self._queue(cycle, "pin", (port, bit, 1 if level else 0))
 
     def deliver_serial(self, byte: int, cycle: int, stop_bit: int = 1) -> None:
@@ -922,18 +938,35 @@ class Mcs51:
             return  # P0, P2, or P1 without a T2EX edge: no event, the horizon stands
         self._H[0] = -1
 
-    def _w_port(self, i: int, a: int, v: int, n: int) -> None:
-        sfr = self._sfr
-        old = sfr[a]
-        if old == v:
-            return
-        e = self._T[0] + n
-        sfr[a] = v
-        ext = self._ext[i]
-        if (old & ext) != (v & ext):
-            self._pins_changed(i, old & ext, v & ext, e)
-        if self.on_port_write is not None:
-            self.on_port_write(i, v, e)
+    def _port_writer(self, i: int, a: int) -> Callable[[int, int], None]:
+        """The SFR write of port ``i`` (at address ``a``): latch, pins, the board's callback."""
+        sfr, T, watch = self._sfr, self._T, self._watch
+        # pins that raise events (see _pins_changed): P3's INT0/1 and T0/T1; P1.1 (T2EX)
+        pins_mask = 0xFF if i == 3 else 0x02 if i == 1 else 0
+
+        def write(v: int, n: int) -> None:
+            old = sfr[a]
+            if old == v:
+                return
+            e = T[0] + n
+            sfr[a] = v
+            x = self._ext[i]
+            if (old ^ v) & x & pins_mask:
+                self._pins_changed(i, old & x, v & x, e)
+            cb = self.on_port_write
+            if cb is not None and (old ^ v) & watch[i]:
+                self._write_end = e
+                cb(i, v, e)             # an exception ends the run; run() clears the mark
+                self._write_end = -1
+        return write
+
+    def watch_port(self, port: int, mask: int) -> None:
+        """Call ``on_port_write`` for a write to P<port> only when a latch bit in ``mask``
+        changes (default 0xFF: any bit). A board whose chip samples a data pin only at a
+        clock edge watches the clock: the callback's latch value carries the data bit."""
+        if port not in (0, 1, 2, 3) or isinstance(mask, bool) or not isinstance(mask, int) or not 0 <= mask <= 0xFF:
+            raise Mcs51UsageError(f"watch_port takes a port 0..3 and a mask 0..0xFF, got {port!r}, {mask!r}")
+        self._watch[port] = mask
 
     # ------------------------------------------------------------------ timers 0 and 1
     def _t_mode(self, x: int) -> int:

@@ -53,6 +53,8 @@ class NavCoreBoard:
         self.bench = bench
         image = load_nav_image(s.nav.firmware)
         self.soc = soc = Lpc2368(bench.kernel, bench.nav_xtal, image, name="nav", check=False)
+        self.image = image
+        self._counters_layout: tuple | None = None  # (address, size, {field: offset}), () if none
         self.configured = False
         if image.symbols.get("nav_config") is not None:
             nc = navconfig_module()
@@ -84,8 +86,9 @@ class NavCoreBoard:
         bench.notes.append(
             "nav.firmware: the navigation board ran on the ARM7 core; sync, nav_cpu, gps.fixes (GpsFix messages) "
             "and the ekf block are measured from it (its host stream: the NavSolutions against the truth at their "
-            "set times); link.frames_received, link.frames_crc_failed and gps.nmea_* are the firmware's counters "
-            "from its last Status message, null when it sent none (no 'status' command); the ekf block's "
+            "set times); link.frames_*, sync.sets_lost, sync.sets_duplicated and gps.nmea_* are the firmware's "
+            "own counters read from its RAM (by the ELF's DWARF; without it, from its last Status message, null "
+            "when it sent none), link.framing_errors the LPC2368's UART1; the ekf block's "
             "fixed_vs_float, saturations, cpu_load_percent, mean_nis and consistency are null: the stream does "
             "not carry the float64 shadow, the saturation count, the innovations or the cross covariance"
         )
@@ -118,6 +121,36 @@ class NavCoreBoard:
             for fn in self.message_listeners:
                 fn(frame.end_ps, msg)
 
+    def firmware_counters(self) -> dict[str, int] | None:
+        """The firmware's own counters now, read from its RAM as a debugger would: the
+        ``struct nav_counters`` member ``c`` of its ``nav`` state (firmware/nav/navcore.h), its
+        layout from the image's DWARF. None for an image without that variable or its debug
+        information (a user's ELF built another way). Counted since the firmware's start, as
+        the model's counters are (a host ``reset`` command zeroes the Status message's, not
+        these)."""
+        if self._counters_layout is None:
+            self._counters_layout = _counters_layout(self.image.path) or ()
+        if not self._counters_layout:
+            return None
+        address, size, fields = self._counters_layout
+        raw = self.soc.core.read_memory(address, size)
+        return {name: int.from_bytes(raw[off:off + 4], "little") for name, off in fields.items()}
+
+    def busy_cycles(self) -> int:
+        """CCLK cycles the CPU was not idle, from time 0 to now."""
+        total, idle = self.soc.cycle_counts()
+        return total - idle
+
+    def max_irq_latency_us(self) -> float:
+        """The longest interrupt latency so far (any VIC source), in microseconds; 0 if none."""
+        worst = self.soc.max_irq_latency_cycles()
+        return 0.0 if worst is None else worst / self.soc.cclk_hz() * 1e6
+
+    def link_receiver_errors(self) -> tuple[int, int]:
+        """(framing errors, overruns) of UART1's receiver, the link from the inertial board."""
+        fifo = self.soc.uarts[1].rx_fifo
+        return (0, 0) if fifo is None else (fifo.framing_errors, fifo.overruns)
+
     def nav_cpu_summary(self) -> dict[str, Any]:
         """summary.json's executed figures of ``nav_cpu``."""
         st = self.soc.stats()
@@ -135,3 +168,47 @@ class NavCoreBoard:
             "stack_max_bytes": st["stack_max_bytes"],
             "ekf_cycles_per_step": {"mean": None if mean is None else round(mean, 1), "max": peak},
         }
+
+
+def _counters_layout(path: str) -> tuple[int, int, dict[str, int]] | None:
+    """(address, size, {field: byte offset}) of ``nav.c`` (a ``struct nav_counters`` of 32-bit
+    members) in the ELF at ``path``, from its symbol table and DWARF; None where either
+    lacks them or the layout is not that."""
+    from elftools.common.exceptions import ELFError
+    from elftools.elf.elffile import ELFFile
+    from elftools.elf.sections import SymbolTableSection
+
+    try:
+        with open(path, "rb") as fh:
+            elf = ELFFile(fh)
+            base = None
+            for sec in elf.iter_sections():
+                if isinstance(sec, SymbolTableSection):
+                    for sym in sec.get_symbol_by_name("nav") or ():
+                        if sym["st_info"]["type"] == "STT_OBJECT":
+                            base = sym["st_value"]
+            if base is None or not elf.has_dwarf_info():
+                return None
+            member_c = counters = None
+            for cu in elf.get_dwarf_info().iter_CUs():
+                for die in cu.get_top_DIE().iter_children():
+                    if die.tag != "DW_TAG_structure_type" or "DW_AT_name" not in die.attributes:
+                        continue
+                    name = die.attributes["DW_AT_name"].value
+                    members = {m.attributes["DW_AT_name"].value.decode(): m for m in die.iter_children()
+                               if m.tag == "DW_TAG_member" and "DW_AT_data_member_location" in m.attributes}
+                    if name == b"nav_core" and "c" in members:
+                        member_c = members["c"].attributes["DW_AT_data_member_location"].value
+                    elif name == b"nav_counters":
+                        counters = (die.attributes["DW_AT_byte_size"].value,
+                                    {k: m.attributes["DW_AT_data_member_location"].value for k, m in members.items()})
+                if member_c is not None and counters is not None:
+                    break
+    except (OSError, ELFError, KeyError, AttributeError):
+        return None
+    if member_c is None or counters is None or not isinstance(member_c, int):
+        return None
+    size, fields = counters
+    if not all(isinstance(off, int) and off + 4 <= size for off in fields.values()):
+        return None
+    return base + member_c, size, fields

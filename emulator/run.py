@@ -106,15 +106,26 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
     fixes = c.fixes
     nmea_accepted: int | None = c.nmea_accepted
     nmea_rejected: int | None = c.nmea_rejected
+    sets_duplicated: int | None = c.sets_duplicated
+    nav_fe, nav_overruns = bench.nav_link_uart.framing_errors, bench.nav_link_uart.overruns
     core = getattr(bench, "nav_core", None)
     if core is not None:
-        # measured from the navigation core: its GpsFix messages, its Status counters (if any)
-        st = core.last_status
+        nav_fe, nav_overruns = core.link_receiver_errors()  # the LPC2368's UART1, not the model's
+        # measured from the navigation core: its GpsFix messages; its own counters, read from
+        # its RAM (by the image's DWARF), else from its last Status message, else unknown
         fixes = core.fixes
-        frames_received = None if st is None else st.sets_received
-        crc_failed = None if st is None else st.frames_crc_failed
-        nmea_accepted = None if st is None else st.nmea_accepted
-        nmea_rejected = None if st is None else st.nmea_rejected
+        fw = core.firmware_counters()
+        st = core.last_status
+        if fw is not None:
+            frames_received, crc_failed = fw["sets_received"], fw["frames_crc_failed"]
+            nmea_accepted, nmea_rejected = fw["nmea_accepted"], fw["nmea_rejected"]
+            sets_duplicated = fw["sets_duplicated"]
+        else:
+            frames_received = None if st is None else st.sets_received
+            crc_failed = None if st is None else st.frames_crc_failed
+            nmea_accepted = None if st is None else st.nmea_accepted
+            nmea_rejected = None if st is None else st.nmea_rejected
+            # not in the Status message: the model's books (zero), as the contract's integer
     frames_lost = None if frames_received is None else max(0, frames_sent - frames_received)
     adc_times = []
     for ch in bench.inertial_cfg.channels:
@@ -137,8 +148,8 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
             "frames_received": frames_received,
             "frames_lost": frames_lost,
             "frames_crc_failed": crc_failed,
-            "framing_errors": bench.nav_link_uart.framing_errors + bench.inertial_serial.framing_errors,
-            "bytes_dropped": bench.up_wire.frames_dropped + bench.down_wire.frames_dropped + bench.nav_link_uart.overruns,
+            "framing_errors": nav_fe + bench.inertial_serial.framing_errors,
+            "bytes_dropped": bench.up_wire.frames_dropped + bench.down_wire.frames_dropped + nav_overruns,
         },
         "adc": {
             "conversion_time_us": adc_times,
@@ -153,7 +164,7 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
                          if bench.sync.sets_total else {"max_abs": None, "rms": None, "final": None}),
             "sets_total": bench.sync.sets_total,
             "sets_lost": frames_lost,
-            "sets_duplicated": c.sets_duplicated,
+            "sets_duplicated": sets_duplicated,
             "mid_cycle_starts": inertial.mid_cycle_starts,
         },
         "gps": {

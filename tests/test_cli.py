@@ -139,16 +139,17 @@ def test_compare_sync_writes_compare_json(tmp_path, capsys):
 
 
 def test_compare_sync_with_the_nav_firmware_on_its_core_prints_its_table(tmp_path, capsys):
-    """The core's summary has no sets_lost (null): the table said "internal error" after
-    all three runs, and compare.json, written after the table, was lost (24 min of runs
-    at 600 s each)."""
+    """With the navigation firmware on its core compare-sync prints its table and writes
+    compare.json (once the core's sets_lost was null and the table ended in "internal
+    error" after all three runs); sets_lost is now the firmware's own counter, read from
+    its RAM (a null figure is printed as '-': the next test)."""
     assert main(["compare-sync", "sync_drift", "--set", "run.duration_s=1", "--firmware", "nav=bundled",
                  "--out", str(tmp_path), "--quiet"]) == 0
     data = json.loads((tmp_path / "compare.json").read_text())
-    assert data["modes"]["per-pps"]["sets_lost"] is None
+    assert all(data["modes"][m]["sets_lost"] == 0 for m in ("per-pps", "single", "pps-timestamp"))
     lines = capsys.readouterr().out.splitlines()
     per_pps = next(line for line in lines if line.startswith("per-pps"))
-    assert per_pps.split()[-1] == "-" and int(per_pps.split()[-2]) >= 9
+    assert per_pps.split()[-1] == "0" and int(per_pps.split()[-2]) >= 9
 
 
 def test_the_compare_table_shows_an_unmeasured_figure_as_a_dash():

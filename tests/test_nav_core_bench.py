@@ -126,6 +126,49 @@ def test_run_summary_with_the_core(tmp_path: Path) -> None:
     assert s["sync"]["sets_total"] == 20
 
 
+def test_link_counters_are_the_firmwares_own_and_agree_with_the_model(tmp_path: Path) -> None:
+    """link_noise (CRC failures, framing errors, lost sets): the summary's link and sync
+    counters and the per-second link_cpu columns with the navigation firmware on its core
+    (its nav_counters read from RAM by the ELF's DWARF, UART1's receiver) equal the model's
+    on the same seed, second by second; none is null."""
+    got = {}
+    for nav in ("model", "bundled"):
+        out = tmp_path / nav
+        assert main(["run", "link_noise", "--firmware", f"nav={nav}", "--set", "run.duration_s=12",
+                     "--out", str(out), "--quiet", "--no-plots"]) == 0
+        s = json.loads((out / "summary.json").read_text())
+        rows = (out / "timeseries" / "link_cpu.csv").read_text().splitlines()
+        got[nav] = (s["link"], {k: s["sync"][k] for k in ("sets_total", "sets_lost", "sets_duplicated")},
+                    s["gps"]["nmea_sentences"], s["gps"]["nmea_rejected"], [r.split(",")[:6] for r in rows])
+    link, sync, _, _, per_second = got["bundled"]
+    assert link["frames_crc_failed"] > 0 and link["framing_errors"] > 0 and sync["sets_lost"] > 0
+    assert None not in link.values() and None not in sync.values()
+    assert got["bundled"] == got["model"]
+    assert len(per_second) == 13 and "" not in sum(per_second, [])
+
+
+def test_counters_layout_needs_the_symbol_and_the_dwarf(tmp_path: Path) -> None:
+    import shutil
+    import subprocess
+
+    from emulator.firmware import bundled_image_path
+    from emulator.nav_board import _counters_layout
+
+    elf = bundled_image_path("nav", ".elf")
+    address, size, fields = _counters_layout(str(elf))
+    assert size == 13 * 4 and list(fields)[:4] == ["sets_received", "sets_lost", "sets_duplicated", "frames_crc_failed"]
+    assert fields["sets_lost"] == 4 and 0x40000000 <= address < 0x40008000
+    junk = tmp_path / "junk.elf"
+    junk.write_bytes(b"\x7fELF" + bytes(60))
+    assert _counters_layout(str(junk)) is None and _counters_layout(str(tmp_path / "none.elf")) is None
+    strip = shutil.which("arm-none-eabi-strip")
+    if strip is None:
+        pytest.skip("arm-none-eabi-strip (gcc-arm-none-eabi) is not installed: the stripped case is not checked")
+    stripped = tmp_path / "stripped.elf"
+    subprocess.run([strip, "-g", "-o", str(stripped), str(elf)], check=True)
+    assert _counters_layout(str(stripped)) is None
+
+
 def test_a_firmware_fault_ends_the_run_with_status_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "r"
     code = main(["run", "stadium_paper", "--firmware", f"nav={DATA / 'fault' / 'fault.elf'}", "--set",

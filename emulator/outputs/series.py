@@ -67,23 +67,36 @@ def _stream_link_cpu(bench: Bench, series: TimeSeries) -> None:
          "nav_cpu_load_percent", "nav_max_irq_latency_us", "inertial_cpu_load_percent"],
     )
     last = {"t": 0, "nav_busy": 0, "inertial_busy": 0}
+    core = bench.nav_core
+
+    def nav_figures() -> tuple:
+        """(sets received, lost, CRC failed, link framing errors, NMEA rejected, busy CCLK
+        cycles, worst IRQ latency in us) of the navigation board: the model's, or the
+        core's (its firmware's counters from RAM; empty where the image has none)."""
+        if core is None:
+            c = bench.nav.counters
+            return (c.sets_received, c.sets_lost, c.frames_crc_failed, bench.nav_link_uart.framing_errors,
+                    c.nmea_rejected, bench.nav_cpu.busy_cycles, bench.nav_cpu.max_latency_ps / PS_PER_US)
+        fw = core.firmware_counters() or {}
+        return (fw.get("sets_received"), fw.get("sets_lost"), fw.get("frames_crc_failed"),
+                core.link_receiver_errors()[0], fw.get("nmea_rejected"), core.busy_cycles(),
+                core.max_irq_latency_us())
 
     def each_second(t_ps: int) -> None:
-        c = bench.nav.counters
         dt = t_ps - last["t"]
         if dt <= 0:
             return
+        received, lost, crc, nav_fe, rejected, nav_busy_total, worst_us = nav_figures()
         nav_cycles = bench.cclk.cycles_at(t_ps) - bench.cclk.cycles_at(last["t"])
         mc_cycles = bench.machine.cycles_at(t_ps) - bench.machine.cycles_at(last["t"])
-        nav_busy = bench.nav_cpu.busy_cycles - last["nav_busy"]
+        nav_busy = nav_busy_total - last["nav_busy"]
         in_busy = bench.inertial.cpu.busy_cycles - last["inertial_busy"]
         per_second.write([
-            t_ps / PS_PER_S, c.sets_received, c.sets_lost, c.frames_crc_failed,
-            bench.nav_link_uart.framing_errors + bench.inertial_serial.framing_errors, c.nmea_rejected,
-            100.0 * nav_busy / nav_cycles if nav_cycles else 0.0, bench.nav_cpu.max_latency_ps / PS_PER_US,
+            t_ps / PS_PER_S, received, lost, crc, nav_fe + bench.inertial_serial.framing_errors, rejected,
+            100.0 * nav_busy / nav_cycles if nav_cycles else 0.0, worst_us,
             100.0 * in_busy / mc_cycles if mc_cycles else 0.0,
         ])
-        last.update(t=t_ps, nav_busy=bench.nav_cpu.busy_cycles, inertial_busy=bench.inertial.cpu.busy_cycles)
+        last.update(t=t_ps, nav_busy=nav_busy_total, inertial_busy=bench.inertial.cpu.busy_cycles)
 
     bench.second_listeners.append(each_second)
 

@@ -580,7 +580,8 @@ class Lpc2368:
             i += 1
         return n - i
 
-    def stats(self) -> dict:
+    def cycle_counts(self) -> tuple[int, int]:
+        """(CCLK cycles from time 0 to the kernel's present, of them idle)."""
         core = self.core
         idle = self.idle_cycles
         if self.idle:
@@ -588,6 +589,15 @@ class Lpc2368:
             idle += max(0, c_now - core.cycles)
         # cycles from time 0 to the kernel's present (the core may have run up to a block past it)
         total = (self.cycle_at(self.kernel.now) if self.started else core.cycles) - self.boot_cycles
+        return total, idle
+
+    def max_irq_latency_cycles(self) -> int | None:
+        """The longest interrupt latency so far, over every source (None: none taken)."""
+        return max((v[3] for v in self.latency.values()), default=None)
+
+    def stats(self) -> dict:
+        core = self.core
+        total, idle = self.cycle_counts()
         lat = {k: {"min": v[2], "mean": v[1] / v[0], "max": v[3]} for k, v in sorted(self.latency.items())}
         ekf = {self.marker_pins[p]: {"count": v[0], "mean": v[1] / v[0], "max": v[2]} for p, v in sorted(self.markers.items())}
         return {

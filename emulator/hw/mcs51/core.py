@@ -109,7 +109,7 @@ class Mcs51:
     # ------------------------------------------------------------------ construction
     def _build(self) -> None:
         ram, sfr, code, xram = self._ram, self._sfr, self._code, self._xram
-        T, H, BLK, sphw = self._T, self._H, self._BLK, self._sphw
+        H, sphw = self._H, self._sphw
         srd: list = [None] * 256
         swr: list = [None] * 256
         self._srd, self._swr = srd, swr

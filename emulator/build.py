@@ -17,7 +17,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from emulator.config.schema import Scenario, firmware_guard_machine_cycles
+from emulator.config.schema import InertialBoard, Scenario, firmware_guard_machine_cycles
 from emulator.errors import BenchConfigError
 from emulator.firmware import CodeImage, InertialConfigBlock, configure_inertial, load_inertial_image
 from emulator.hw import sensors as sensors_mod
@@ -414,6 +414,16 @@ def nav_fiq_entry_cycles(s: Scenario) -> int:
     return max(0, s.nav.irq_entry_cycles // 2)
 
 
+#: Machine cycles the bundled C inertial firmware (firmware/images/inertial.ihx) takes longer
+#: than the model with its default cost constants from a set's first sample to its frame's
+#: last stop bit: its /RDY handler in C, the frame and its CRC (docs/firmware.md, "The
+#: pps-timestamp mode"). Measured on the MCS-51 core: 671.1 on stadium_paper and 670.6 on
+#: sync_drift (20 s, the mean over 200 sets); tests/test_inertial_core.py measures it again.
+#: The pps-timestamp pipeline delay of a run with ``inertial_board.firmware = "bundled"``
+#: uses it; an image given by path is timed by the model's constants (set them for it).
+BUNDLED_INERTIAL_PIPELINE_EXTRA_MACHINE_CYCLES = 671
+
+
 def nav_firmware_config(s: Scenario, inertial_cfg: InertialFirmwareConfig, *, cclk_hz: Fraction,
                         machine_hz: Fraction, adc_mclk_hz: Fraction, inertial_baud: BaudGenerator,
                         nav_link_baud: BaudGenerator) -> NavFirmwareConfig:
@@ -446,6 +456,15 @@ def nav_firmware_config(s: Scenario, inertial_cfg: InertialFirmwareConfig, *, cc
     # pps-timestamp: from a set's first instruction to the nav receive handler of its last byte
     cfg = inertial_cfg
     spb = cfg.spi_machine_cycles_per_bit
+    overhead = cfg.set_overhead_machine_cycles
+    entry_mc = mean_entry_mc
+    if ib.firmware == "bundled":
+        # the C firmware's own time, which the model's cost constants do not set: the model's
+        # with their defaults, and the C firmware's extra as measured on the core
+        d = InertialBoard()
+        spb = d.spi_machine_cycles_per_bit
+        entry_mc = Fraction(d.irq_entry_min_machine_cycles + d.irq_entry_max_machine_cycles, 2)
+        overhead = d.set_overhead_machine_cycles + BUNDLED_INERTIAL_PIPELINE_EXTRA_MACHINE_CYCLES
     conv = Fraction(conversion_cycles(cfg.chop, cfg.fw)) / adc_mclk_hz * PS_PER_S
     width = 3 if cfg.resolution_bits == 24 else 2
     mc = Fraction(PS_PER_S) / machine_hz
@@ -455,9 +474,9 @@ def nav_firmware_config(s: Scenario, inertial_cfg: InertialFirmwareConfig, *, cc
     inertial_part = (
         16 * spb * mc + Fraction(1, 2) / adc_mclk_hz * PS_PER_S
         + len(cfg.channels) * conv
-        + mean_entry_mc * mc
+        + entry_mc * mc
         + (reads_after_last + 32) * spb * mc
-        + cfg.set_overhead_machine_cycles * mc
+        + overhead * mc
     )
     link_part = bit / 2 + (FRAME_LENGTH - 1) * 10 * bit + bit * Fraction(19, 2) + tick_rx / 2
     nav_part = Fraction(s.nav.irq_entry_cycles) / cclk_hz * PS_PER_S

@@ -112,6 +112,42 @@ def test_the_model_with_the_measured_entry_cost_agrees_tighter(stadium_pair) -> 
     assert abs(sum(calibrated) / len(calibrated)) < 1.5 * MACHINE_CYCLE_US
 
 
+def test_the_bundled_pipeline_extra_is_what_the_core_measures(stadium_pair) -> None:
+    """build.BUNDLED_INERTIAL_PIPELINE_EXTRA_MACHINE_CYCLES against the core: the mean time
+    from a set's first sample (the centroid of channel 0) to its frame's last stop bit, C
+    firmware on the core less the model's, on the same seed, within 1.5 machine cycles (the
+    model draws its interrupt entries from 3..9: their mean over 120 sets is within about 1)."""
+    from emulator.build import BUNDLED_INERTIAL_PIPELINE_EXTRA_MACHINE_CYCLES as extra
+
+    (_, model), (_, bundled) = stadium_pair
+    assert len(model) == len(bundled) == 120
+
+    def mean_us(records: list) -> float:
+        return sum((r.frame_end_ps - r.centroids_ps[0]) / PS_PER_US for r in records) / len(records)
+
+    measured = (mean_us(bundled) - mean_us(model)) / MACHINE_CYCLE_US
+    assert abs(measured - extra) < 1.5, measured
+
+
+@pytest.mark.parametrize("firmware, within_us", [("bundled", 5.0), ("path", None)])
+def test_pps_timestamp_with_the_bundled_firmware_times_sets_as_the_model(firmware: str, within_us, tmp_path: Path) -> None:
+    """sync.mode = pps-timestamp dates a set by its frame's arrival less the pipeline delay.
+    With inertial_board.firmware = "bundled" the delay is the C firmware's: the sync error's
+    max and rms within 5 us of the model's (once 729 us off). The same image given by path is
+    timed by the model's cost constants, and is off by the C firmware's extra (671 machine
+    cycles, 728 us): the rule is the selection's, as docs/firmware.md says."""
+    choice = "bundled" if firmware == "bundled" else str(bundled_image_path("inertial"))
+    extra = ("sync.mode=pps-timestamp",)
+    model, _ = run_sets("stadium_paper", "model", 8, extra)
+    core, _ = run_sets("stadium_paper", choice, 8, extra)
+    m, c = model.sync.error_us, core.sync.error_us
+    assert model.sync.sets_total == core.sync.sets_total == 80
+    if within_us is not None:
+        assert abs(c.max_abs - m.max_abs) < within_us and abs(c.rms - m.rms) < within_us
+    else:
+        assert 600 < c.rms < 850
+
+
 @pytest.mark.parametrize("extra", ["sync.mode=single", "faults=[{kind='pps-loss', start_s=3.0, end_s=6.5}]"])
 def test_single_mode_and_pps_loss_free_running_agree_with_the_model(extra: str) -> None:
     (mb, model), (bb, bundled) = run_sets("stadium_paper", "model", 8, (extra,)), run_sets("stadium_paper", "bundled", 8, (extra,))

@@ -264,6 +264,11 @@ def load_nav_image(value: str):  # noqa: ANN201 - emulator.hw.arm7.image.Image
     label = "bundled navigation firmware (firmware/images/nav.elf)" if value == "bundled" else str(path)
     if not path.is_file():
         raise FirmwareImageNotFoundError("no such file", "an existing ELF file", file=label)
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    cached = _NAV_IMAGES.get(key)
+    if cached is not None:
+        return cached
     try:
         image = load_elf(path, LPC2368_MAP)
         check_instructions(image)
@@ -272,4 +277,11 @@ def load_nav_image(value: str):  # noqa: ANN201 - emulator.hw.arm7.image.Image
         if problem.startswith(f"{path}: "):
             problem = problem[len(f"{path}: "):]
         raise FirmwareImageError(problem, "a 32-bit ARM ELF for the LPC2368 (ARMv4T code)", file=label) from None
+    _NAV_IMAGES.clear()  # one image kept: the scenario loader's check and the board share it
+    _NAV_IMAGES[key] = image
     return image
+
+
+#: the last ELF read and checked, by (path, mtime, size): the loader checks the image when it
+#: reads the scenario, the board loads it to run (the check's disassembly costs 0.1 s)
+_NAV_IMAGES: dict = {}

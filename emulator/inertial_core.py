@@ -37,7 +37,10 @@ as a :class:`firmware_model.inertial.SetRecord` whose true sampling instants are
 centroids of the conversions the firmware actually read (the AD7739's ``on_read``), the
 bench's truth, not the firmware's. A start handler is the serial interrupt taken (the core
 reaching vector 0x0023) with RI set and SBUF = START_CHAR; one that begins a cycle (not
-ignored in single mode, not mid-set) is reported to ``cycle_start_listeners``.
+ignored in single mode, not mid-set) is reported to ``cycle_start_listeners``. The board
+sees the vector through a breakpoint of its own, set from a byte's delivery until an entry
+finds RI clear after it (under gdb it stays): the frame's 23 transmit interrupts a set do
+not stop the core, and no entry with RI set is missed.
 
 A fault of the firmware (undefined opcode, stack overflow, PC outside the image) raises
 :class:`InertialFirmwareFault` naming the PC, the opcode and the simulated time.
@@ -122,7 +125,10 @@ class InertialCoreBoard:
         self.core.watch_port(1, P1_WATCHED)
         for port in (0, 2, 3):
             self.core.watch_port(port, 0)
-        self.core.add_breakpoint(SERIAL_VECTOR)
+        # the board's own breakpoint at the serial vector (start handlers, see _serial_vector)
+        # is set while a received byte may be in SBUF with RI: not for the transmit interrupts
+        self._vector_armed = False
+        self._rx_due = -1  # core cycle of the last byte delivered
         self.pins = AD7739Pins(adc)
         adc.on_read = self._adc_read
         self._base: int | None = None  # core cycle at simulated time 0 (None while booting)
@@ -241,6 +247,8 @@ class InertialCoreBoard:
         self._frame.clear()
         self._started_single = False
         self.core.reset()
+        self._rx_due = -1
+        self._disarm_vector()
         self._pins_reset(max(t_ps, self.adc.last_activity_ps))
         self.kernel.schedule(max(t_ps + boot_ps, self.kernel.now), self._boot_after_reset, self.resets)
 
@@ -408,6 +416,10 @@ class InertialCoreBoard:
         self._catch_up(t_ps)
         k = max(self.cycle_at_or_after(t_ps), self.core.cycle)
         self.core.deliver_serial(byte, k, 0 if flags & FE else 1)
+        self._rx_due = k
+        if not self._vector_armed:
+            self._vector_armed = True
+            self.core.add_breakpoint(SERIAL_VECTOR)
         self._schedule_slice(self.kernel.now)
 
     # ------------------------------------------------------------------ outputs
@@ -520,10 +532,21 @@ class InertialCoreBoard:
         for listener in self.on_set:
             listener(rec)
 
+    def _disarm_vector(self) -> None:
+        if self._vector_armed and self.debug is None:  # under gdb it stays (gdb may share it)
+            self._vector_armed = False
+            self.core.remove_breakpoint(SERIAL_VECTOR)
+
     def _serial_vector(self) -> None:
         """The core is at the serial vector: a start handler begins if RI and SBUF = start."""
         core = self.core
-        if not core.read_sfr(SCON) & RI or core.read_sfr(SBUF) != START_CHAR:
+        if not core.read_sfr(SCON) & RI:
+            if core.cycle >= self._rx_due:
+                # the byte delivered last was taken (or lost): no RI until the next one, so no
+                # entry until then can be a start handler
+                self._disarm_vector()
+            return
+        if core.read_sfr(SBUF) != START_CHAR:
             return
         t = self.time_of(core.cycle)
         if self.cfg.sync_mode == "single" and self._started_single:

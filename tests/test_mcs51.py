@@ -681,6 +681,38 @@ def test_a_pin_given_from_the_port_callback_is_what_the_queue_gives(word):
     assert direct[-1]["interrupts_taken"] == 1 and direct[-1]["wait_skipped_cycles"] > 4000
 
 
+@given(st.lists(st.tuples(st.sampled_from([0xC2, 0xD2, 0xB2, 0x92]), st.integers(0, 3), st.integers(0, 7),
+                          st.booleans()), min_size=1, max_size=20))
+def test_bit_instructions_on_port_bits_write_the_latch_as_the_manual_says(ops_):
+    """CLR/SETB/CPL/MOV bit,C on P0..P3 bits (their own handlers): each reads the latch (not
+    the pins, which the board holds low here), writes it, and the board's callback sees every
+    change at the end of the instruction (1 cycle; MOV bit,C 2), as computed here by hand."""
+    code = bytearray()
+    latch = [0xFF] * 4
+    expect = []
+    t = 0
+    for op, port, bit, carry in ops_:
+        code += bytes([0xD3 if carry else 0xC3])       # SETB C / CLR C (1 cycle)
+        t += 1
+        code += bytes([op, 0x80 + 0x10 * port + bit])
+        m = 1 << bit
+        n = 2 if op == 0x92 else 1
+        old = latch[port]
+        new = {0xC2: old & ~m & 0xFF, 0xD2: old | m, 0xB2: old ^ m}.get(op, (old | m) if carry else (old & ~m & 0xFF))
+        latch[port] = new
+        t += n
+        if new != old:
+            expect.append((port, new, t))
+    code += bytes([0x80, 0xFE])
+    seen = []
+    c = core_with(bytes(code), on_port_write=lambda p, v, k: seen.append((p, v, k)))
+    for port in range(4):
+        c.set_pin(port, 0, 0, 0)                        # pins low: a read of the pins would differ
+    run_to(c, len(code) - 2)
+    assert seen == expect
+    assert [c.port_latch(p) for p in range(4)] == latch
+
+
 def test_watch_port_calls_back_only_for_the_watched_bits():
     code = bytes([
         0xC2, 0x91,              # CLR P1.1   (not watched)
@@ -758,3 +790,19 @@ def test_a_breakpoint_inside_a_wait_loop_stops_every_iteration():
         assert c.run(10**6).status == "breakpoint"
         hits.append(c.cycle)
     assert hits == [3, 6, 9, 12]                        # (run() steps over a breakpoint at PC)
+
+
+def test_breakpoints_set_before_load_removed_and_set_again_stop_where_they_are():
+    c = Mcs51()
+    c.add_breakpoint(5)                                  # before any image: kept over the load
+    c.load([(0, bytes(10) + b"\x80\xfe")])               # ten NOPs, SJMP $
+    assert c.run(100).status == "breakpoint" and (c.pc, c.cycle) == (5, 5)
+    c.remove_breakpoint(5)
+    c.remove_breakpoint(5)                               # not there: nothing happens
+    assert c.breakpoints == frozenset()
+    c.add_breakpoint(3)                                  # behind the PC: never reached again
+    c.add_breakpoint(8)
+    c.add_breakpoint(8)
+    assert c.run(100).status == "breakpoint" and c.pc == 8
+    c.remove_breakpoint(8)
+    assert c.run(100).status == "wait" and c.pc == 10 and c.instructions == 10 + (100 - 10) // 2 - 1 + 1

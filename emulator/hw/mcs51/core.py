@@ -35,6 +35,8 @@ SOURCES = ("INT0", "TIMER0", "INT1", "TIMER1", "SERIAL", "TIMER2")
 VECTORS = (0x0003, 0x000B, 0x0013, 0x001B, 0x0023, 0x002B)
 _REQ = ((TCON, 0x02), (TCON, 0x20), (TCON, 0x08), (TCON, 0x80), (SCON, 0x03), (T2CON, 0xC0))
 _FLAG_BITS = {TCON: (0x02, 0x08, 0x20, 0x80), SCON: (0x01, 0x02), T2CON: (0x40, 0x80)}
+#: CLR bit, SETB bit, CPL bit, MOV bit,C: on a port bit, see Mcs51._port_bit_handler
+_PORT_BIT_OPS = frozenset((0xC2, 0xD2, 0xB2, 0x92))
 _EV_ORDER = {"in": 0, "x0": 1, "x1": 2, "t2ex": 3, "tf0": 4, "th0": 5, "tf1": 6, "tf2": 7, "ti": 8}
 _TIMER_REGS = frozenset({TL0, TL1, TH0, TH1, TL2, TH2})
 
@@ -104,6 +106,7 @@ class Mcs51:
         self._bp_resume = False
         self._pc_listeners: list[Callable[[int, int], None]] = []
         self._build()
+        self._install_breakpoints()      # nothing loaded yet: every address faults
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -281,6 +284,8 @@ class Mcs51:
                 continue
             ncy[a] = cycles[op]
             prog[a] = self._f_undefined if op == 0xA5 else handlers[op]
+            if op in _PORT_BIT_OPS and (code[a + 1] & 0xF8) in PORTS:
+                prog[a] = self._port_bit_handler(op, code[a + 1])
         for a in addrs:
             if prog[a] is not self._f_outside and prog[a] is not self._f_undefined:
                 w = self._wait_handler(a)
@@ -288,6 +293,32 @@ class Mcs51:
                     prog[a] = w
         self._prog_real, self._ncy_real = prog, ncy
         self._install_breakpoints()
+
+    def _port_bit_handler(self, op: int, b: int) -> Callable[[int], int]:
+        """CLR/SETB/CPL/MOV bit on a port bit: the generic handler's read of the latch and
+        write through the port's SFR writer, without the bit helpers in between (the same
+        operations in the same order; the ISA tests and ucsim's check both)."""
+        sfr = self._sfr
+        a, m = b & 0xF8, 1 << (b & 7)
+        write = self._swr[a]
+        keep = ~m & 0xFF
+        if op == 0xC2:                                   # CLR bit
+            def h(pc: int) -> int:
+                write(sfr[a] & keep, 1)
+                return pc + 2
+        elif op == 0xD2:                                 # SETB bit
+            def h(pc: int) -> int:
+                write(sfr[a] | m, 1)
+                return pc + 2
+        elif op == 0xB2:                                 # CPL bit
+            def h(pc: int) -> int:
+                write(sfr[a] ^ m, 1)
+                return pc + 2
+        else:                                            # MOV bit,C (2 cycles)
+            def h(pc: int) -> int:
+                write((sfr[a] | m) if sfr[0xD0] & 0x80 else (sfr[a] & keep), 2)
+                return pc + 2
+        return h
 
     def _wait_handler(self, a: int):
         """A handler for a jump that closes a loop which only waits, or None (see the package doc)."""
@@ -1252,28 +1283,39 @@ class Mcs51:
         """Stop :meth:`run` before the instruction at ``addr`` executes (status "breakpoint")."""
         if not isinstance(addr, int) or not 0 <= addr <= 0xFFFF:
             raise Mcs51UsageError(f"a breakpoint address is 0..0xFFFF, got {addr!r}")
+        if addr in self._breakpoints:
+            return
         self._breakpoints.add(addr)
-        self._install_breakpoints()
+        if self._prog is self._prog_real:
+            if self._prog_bp is None:   # made once per image; kept equal to it off the breakpoints
+                self._prog_bp, self._ncy_bp = list(self._prog_real), list(self._ncy_real)
+            self._prog, self._ncy = self._prog_bp, self._ncy_bp
+        self._prog[addr] = self._f_trap
+        self._ncy[addr] = 0
 
     def remove_breakpoint(self, addr: int) -> None:
+        if addr not in self._breakpoints:
+            return
         self._breakpoints.discard(addr)
-        self._install_breakpoints()
+        self._prog[addr] = self._prog_real[addr]
+        self._ncy[addr] = self._ncy_real[addr]
+        if not self._breakpoints:
+            self._prog, self._ncy = self._prog_real, self._ncy_real
 
     @property
     def breakpoints(self) -> frozenset[int]:
         return frozenset(self._breakpoints)
 
     def _install_breakpoints(self) -> None:
+        """After (pre)decoding: the handlers with the breakpoints' traps over them."""
         if not hasattr(self, "_prog_real"):
             self._prog_real = [self._f_outside] * 0x10004
             self._ncy_real = [1] * 0x10004
-        if not self._breakpoints:
-            self._prog, self._ncy = self._prog_real, self._ncy_real
-            return
-        self._prog, self._ncy = list(self._prog_real), list(self._ncy_real)
-        for a in self._breakpoints:
-            self._prog[a] = self._f_trap
-            self._ncy[a] = 0
+        self._prog_bp = self._ncy_bp = None
+        self._prog, self._ncy = self._prog_real, self._ncy_real
+        bps, self._breakpoints = self._breakpoints, set()
+        for a in sorted(bps):
+            self.add_breakpoint(a)
 
     # ------------------------------------------------------------------ debugger access
     def _peek_sync(self) -> None:

@@ -290,18 +290,18 @@ class Arm7Core:
     # ------------------------------------------------------------------ registers
 
     def reg(self, n: int) -> int:
-        return self.uc.reg_read(_REG[n])
+        return self._rr(_REG[n])
 
     def set_reg(self, n: int, value: int) -> None:
         self.uc.reg_write(_REG[n], value & 0xFFFFFFFF)
 
     @property
     def cpsr(self) -> int:
-        return self.uc.reg_read(_CPSR)
+        return self._rr(_CPSR)
 
     @property
     def pc(self) -> int:
-        return self.uc.reg_read(_PC)
+        return self._rr(_PC)
 
     @property
     def mode(self) -> str:
@@ -353,8 +353,8 @@ class Arm7Core:
         uc = self.uc
         while self.cycles < self.budget and self._fault is None:
             self._restart = False
-            cpsr = uc.reg_read(_CPSR)
-            pc = uc.reg_read(_PC) | (1 if cpsr & _T_BIT else 0)
+            cpsr = self._rr(_CPSR)
+            pc = self._rr(_PC) | (1 if cpsr & _T_BIT else 0)
             count = 0
             if self._partial_k:
                 # Unicorn enforces a count only in blocks translated under it: retranslate

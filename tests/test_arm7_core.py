@@ -386,3 +386,30 @@ def test_bad_firmware_faults_name_pc_mode_and_cycle(name: str, body: str, march:
     assert isinstance(fault, Arm7Fault) and isinstance(fault, HardwareError) and isinstance(fault, RuntimeError)
     assert fault.mode == "svc" and fault.state == "arm" and fault.cycle > 0
     assert "cycle" in str(fault)
+
+
+class _Broken(Exception):
+    pass
+
+
+class RaisingDevice:
+    """A device whose read fails as a peripheral model with a bug would."""
+
+    def read(self, offset: int, size: int) -> int:
+        raise _Broken(f"read at +0x{offset:X}")
+
+    def write(self, offset: int, size: int, value: int) -> None:
+        raise _Broken(f"write of 0x{value:X} at +0x{offset:X}")
+
+
+@pytest.mark.parametrize("access", ["ldr r0, [r7]", "str r0, [r7]"])
+def test_an_exception_inside_a_device_access_ends_the_run_with_it(access: str) -> None:
+    """MMIO callbacks sit straight on the C library (they must not raise into ctypes): the
+    error stops the emulation and run() raises it, the first one, unchanged."""
+    core = Arm7Core()
+    core.map_flash(0, 0x80000, assemble(VECTORS + f"ldr r7, =0xE0001000\n {access}\n b .\n .ltorg\n"))
+    core.map_ram(SRAM, 0x8000)
+    core.map_mmio(0xE0001000, 0x1000, RaisingDevice())
+    core.reset()
+    with pytest.raises(_Broken, match="at \\+0x0"):
+        core.run(10**6)

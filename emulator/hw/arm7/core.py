@@ -232,20 +232,32 @@ class Arm7Core:
         """Memory-mapped registers: every access calls ``device.read`` / ``device.write``."""
         read, write = device.read, device.write
 
-        def on_read(uc: Uc, offset: int, sz: int, _ud: object) -> int:
+        # straight on the C library, as the block hook (Unicorn's Python wrapper would add two
+        # calls an access): a callback must not raise, so an error stops the run and run()
+        # raises it, as Unicorn's wrapper would have
+        def on_read(_handle: object, offset: int, sz: int, _ud: object) -> int:
             try:
                 return read(offset, sz)
             except MmioRefused as exc:
                 self._refused(base + offset, str(exc))
-                return 0
+            except BaseException as exc:  # noqa: BLE001 - re-raised by run()
+                self._callback_error(exc)
+            return 0
 
-        def on_write(uc: Uc, offset: int, sz: int, value: int, _ud: object) -> None:
+        def on_write(_handle: object, offset: int, sz: int, value: int, _ud: object) -> None:
             try:
                 write(offset, sz, value)
             except MmioRefused as exc:
                 self._refused(base + offset, str(exc))
+            except BaseException as exc:  # noqa: BLE001 - re-raised by run()
+                self._callback_error(exc)
 
-        self.uc.mmio_map(base, size, on_read, None, on_write, None)
+        read_fptr = _ucpy.MMIO_READ_CFUNC(on_read)
+        write_fptr = _ucpy.MMIO_WRITE_CFUNC(on_write)
+        status = _uclib.uc_mmio_map(self._uch, base, size, read_fptr, None, write_fptr, None)
+        if status != 0:
+            raise UcError(status)
+        self._raw_callbacks += [read_fptr, write_fptr]
         self._regions.append((base, base + size, "mmio"))
         # a memory hook on the region makes Unicorn keep the PC exact at each access there,
         # so access_cycle() can date the access to its instruction (the hook does nothing)
@@ -377,6 +389,12 @@ class Arm7Core:
         if self._fault is not None:
             raise self._fault
         return self.cycles - start
+
+    def _callback_error(self, exc: BaseException) -> None:
+        """An exception inside a raw callback: kept (the first), the run stopped; run() raises it."""
+        if self._fault is None:
+            self._fault = exc  # type: ignore[assignment]
+        self._c_emu_stop(self._uch)
 
     def _on_block_raw(self, _handle: object, address: int, size: int, _ud: object) -> None:
         # the hot path: one call per executed block (keep it short)

@@ -106,7 +106,7 @@ def build_summary(bench: Bench, status: str, elapsed_ps: int) -> dict[str, Any]:
     fixes = c.fixes
     nmea_accepted: int | None = c.nmea_accepted
     nmea_rejected: int | None = c.nmea_rejected
-    sets_duplicated: int | None = c.sets_duplicated
+    sets_duplicated: int = c.sets_duplicated
     nav_fe, nav_overruns = bench.nav_link_uart.framing_errors, bench.nav_link_uart.overruns
     core = getattr(bench, "nav_core", None)
     if core is not None:

@@ -425,8 +425,7 @@ class InertialCoreBoard:
     # ------------------------------------------------------------------ outputs
 
     def _port_write(self, port: int, value: int, k: int) -> None:
-        if port != 1:
-            return
+        # only P1 is watched (__init__): port is 1
         pins = self.pins
         before = pins.bytes_transferred
         was_selected = not pins.cs

@@ -129,7 +129,8 @@ class NavCoreBoard:
         the model's counters are (a host ``reset`` command zeroes the Status message's, not
         these)."""
         if self._counters_layout is None:
-            self._counters_layout = _counters_layout(self.image.path) or ()
+            base = self.image.symbols.get("nav")
+            self._counters_layout = (None if base is None else _counters_layout(self.image.path, base)) or ()
         if not self._counters_layout:
             return None
         address, size, fields = self._counters_layout
@@ -170,24 +171,17 @@ class NavCoreBoard:
         }
 
 
-def _counters_layout(path: str) -> tuple[int, int, dict[str, int]] | None:
+def _counters_layout(path: str, base: int) -> tuple[int, int, dict[str, int]] | None:
     """(address, size, {field: byte offset}) of ``nav.c`` (a ``struct nav_counters`` of 32-bit
-    members) in the ELF at ``path``, from its symbol table and DWARF; None where either
-    lacks them or the layout is not that."""
+    members) for the variable ``nav`` at ``base`` in the ELF at ``path``, from its DWARF;
+    None where it lacks them or the layout is not that."""
     from elftools.common.exceptions import ELFError
     from elftools.elf.elffile import ELFFile
-    from elftools.elf.sections import SymbolTableSection
 
     try:
         with open(path, "rb") as fh:
             elf = ELFFile(fh)
-            base = None
-            for sec in elf.iter_sections():
-                if isinstance(sec, SymbolTableSection):
-                    for sym in sec.get_symbol_by_name("nav") or ():
-                        if sym["st_info"]["type"] == "STT_OBJECT":
-                            base = sym["st_value"]
-            if base is None or not elf.has_dwarf_info():
+            if not elf.has_dwarf_info():
                 return None
             member_c = counters = None
             for cu in elf.get_dwarf_info().iter_CUs():

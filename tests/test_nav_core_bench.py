@@ -151,22 +151,23 @@ def test_counters_layout_needs_the_symbol_and_the_dwarf(tmp_path: Path) -> None:
     import shutil
     import subprocess
 
-    from emulator.firmware import bundled_image_path
+    from emulator.firmware import bundled_image_path, load_nav_image
     from emulator.nav_board import _counters_layout
 
     elf = bundled_image_path("nav", ".elf")
-    address, size, fields = _counters_layout(str(elf))
+    nav = load_nav_image("bundled").symbols["nav"]
+    address, size, fields = _counters_layout(str(elf), nav)
     assert size == 13 * 4 and list(fields)[:4] == ["sets_received", "sets_lost", "sets_duplicated", "frames_crc_failed"]
-    assert fields["sets_lost"] == 4 and 0x40000000 <= address < 0x40008000
+    assert fields["sets_lost"] == 4 and nav < address < nav + 0x200 and 0x40000000 <= address < 0x40008000
     junk = tmp_path / "junk.elf"
     junk.write_bytes(b"\x7fELF" + bytes(60))
-    assert _counters_layout(str(junk)) is None and _counters_layout(str(tmp_path / "none.elf")) is None
+    assert _counters_layout(str(junk), nav) is None and _counters_layout(str(tmp_path / "none.elf"), nav) is None
     strip = shutil.which("arm-none-eabi-strip")
     if strip is None:
         pytest.skip("arm-none-eabi-strip (gcc-arm-none-eabi) is not installed: the stripped case is not checked")
     stripped = tmp_path / "stripped.elf"
     subprocess.run([strip, "-g", "-o", str(stripped), str(elf)], check=True)
-    assert _counters_layout(str(stripped)) is None
+    assert _counters_layout(str(stripped), nav) is None
 
 
 def test_a_firmware_fault_ends_the_run_with_status_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

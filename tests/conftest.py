@@ -152,3 +152,19 @@ def _prefetch_marked_runs(request: pytest.FixtureRequest, bundled_run: BundledRu
     for item in request.session.items:
         for mark in item.iter_markers("prefetch"):
             bundled_run.prefetch(mark.args[0], mark.args[1:], mark.kwargs.get("seed"))
+
+
+@pytest.fixture(params=["compiled", "pure"])
+def mcs51_backend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test on both MCS-51 fast loops: the compiled one (``_fast.c``) and the
+    pure-Python reference (as ``INSFIL_PURE=1`` selects it). Cores made with ``compiled=None``
+    in the test take the parametrized one; the compiled case skips, saying why, where the
+    extension is not built."""
+    from emulator.hw.mcs51 import core
+
+    if request.param == "compiled":
+        if not core.compiled_loop_available():
+            pytest.skip("the compiled MCS-51 loop is not built (INSFIL_PURE set, or no C compiler at install)")
+    else:
+        monkeypatch.setattr(core, "_FAST", [None])
+    return request.param

@@ -138,7 +138,9 @@ def test_the_walk_sees_every_module() -> None:
     for expected in ("emulator.hw.arm7.core", "emulator.hw.mcs51.errors", "emulator.host.server",
                      "emulator.gdb.session", "emulator.outputs.outdir", "emulator.sim.clock"):
         assert expected in names
-    assert len(names) == len(list((ROOT / "emulator").rglob("*.py")))
+    # every .py file, and each compiled extension module that is built (its .so beside it)
+    built = {p.name.split(".")[0] + str(p.parent) for p in (ROOT / "emulator").rglob("*.so")}
+    assert len(names) == len(list((ROOT / "emulator").rglob("*.py"))) + len(built)
 
 
 def test_each_root_is_the_only_root_of_its_tree() -> None:

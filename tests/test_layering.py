@@ -162,6 +162,9 @@ def module_names(root: Path, packages: Iterable[str] = OURS) -> dict[str, Path]:
             if parts[-1] == "__init__":
                 parts.pop()
             out[".".join(parts)] = path
+        for path in sorted((root / package).rglob("*.c")):
+            # a C extension module (built by setup.py): imported like a module, imports nothing of ours
+            out[".".join(path.relative_to(root).with_suffix("").parts)] = path
     return out
 
 
@@ -172,6 +175,8 @@ def import_statements(name: str, path: Path, known: Mapping[str, Path]) -> list[
     package above it that exists); a relative import is resolved against ``name``."""
     is_package = path.name == "__init__.py"
     found: list[tuple[set[str], int, bool]] = []
+    if path.suffix == ".c":
+        return found
 
     def module_of(dotted: str) -> str | None:
         while dotted and dotted not in known:

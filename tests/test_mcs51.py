@@ -17,6 +17,9 @@ from emulator.hw.mcs51 import (
 )
 from mcs51_support import Asm, ihex
 
+# every test here on both fast loops, compiled and pure-Python (conftest.mcs51_backend)
+pytestmark = pytest.mark.usefixtures("mcs51_backend")
+
 # (bytes, cycles) from the manual's instruction-set table
 TABLE = [
     (b"\x00", 1),               # NOP

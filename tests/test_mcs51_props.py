@@ -8,10 +8,14 @@
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from emulator.hw.mcs51 import FAULT_KINDS, Mcs51, Mcs51Fault, ops
+
+# every test here on both fast loops, compiled and pure-Python (conftest.mcs51_backend)
+pytestmark = pytest.mark.usefixtures("mcs51_backend")
 
 DEFINED = [op for op in range(256) if op != 0xA5]
 

@@ -24,6 +24,9 @@ import pytest
 from mcs51_support import LOG_BASE, S51, ihex, opcode_sweep, run_core, run_s51, timer_program
 from emulator.hw.mcs51 import Mcs51, load_ihex, ops
 
+# every test here on both fast loops, compiled and pure-Python (conftest.mcs51_backend)
+pytestmark = pytest.mark.usefixtures("mcs51_backend")
+
 needs_s51 = pytest.mark.skipif(S51 is None, reason="ucsim's s51 is not installed (Debian package sdcc-ucsim)")
 
 

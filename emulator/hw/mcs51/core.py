@@ -16,6 +16,8 @@ SFR write knows the instruction's end.
 from __future__ import annotations
 
 import heapq
+import os
+import sys
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
@@ -39,6 +41,26 @@ _FLAG_BITS = {TCON: (0x02, 0x08, 0x20, 0x80), SCON: (0x01, 0x02), T2CON: (0x40, 
 _PORT_BIT_OPS = frozenset((0xC2, 0xD2, 0xB2, 0x92))
 _EV_ORDER = {"in": 0, "x0": 1, "x1": 2, "t2ex": 3, "tf0": 4, "th0": 5, "tf1": 6, "tf2": 7, "ti": 8}
 _TIMER_REGS = frozenset({TL0, TL1, TH0, TH1, TL2, TH2})
+
+_FAST: list = []     # [the compiled loop's class or None], decided once a process
+
+
+def compiled_loop_available() -> bool:
+    """True when the compiled fast loop (``_fast.c``) is built and ``INSFIL_PURE`` is not set.
+
+    Where it is not built, the first core made says so on stderr in one line and the
+    pure-Python loop runs: the same instructions, cycles and results, slower.
+    """
+    if not _FAST:
+        cls = None
+        if os.environ.get("INSFIL_PURE", "") in ("", "0"):
+            try:
+                from emulator.hw.mcs51._fast import FastLoop as cls  # type: ignore[no-redef]
+            except ImportError as e:
+                print(f"insfil: the MCS-51 core's compiled loop is not built ({e}); "
+                      "the pure-Python core runs (same results, slower)", file=sys.stderr)
+        _FAST.append(cls)
+    return _FAST[0] is not None
 
 
 class _Fault(Mcs51Error):
@@ -78,6 +100,7 @@ class Mcs51:
         on_port_write: Callable[[int, int, int], None] | None = None,
         on_serial_tx: Callable[[int, int, int | None, int | None], None] | None = None,
         skip_waits: bool = True,
+        compiled: bool | None = None,
     ) -> None:
         if isinstance(xram_size, bool) or not isinstance(xram_size, int) or not 0 <= xram_size <= 0x10000:
             raise Mcs51UsageError(f"xram_size must be an integer 0..65536, got {xram_size!r}")
@@ -98,13 +121,18 @@ class Mcs51:
         self._BLK = [0]      # set by RETI and IE/IP writes: no interrupt poll after this one
         self._BP = [None]    # set by a breakpoint trap
         self._sphw = [0x07]
-        self._watch = [0xFF] * 4  # latch bits whose change calls on_port_write (watch_port)
+        self._watch = bytearray(b"\xff" * 4)  # latch bits whose change calls on_port_write (watch_port)
         self._breakpoints: set[int] = set()
         self._wait_info: dict[int, tuple[int, int]] = {}
         self._wait_pcs: set[int] = set()
         self._delay_reg: dict[int, Callable[[], int]] = {}
         self._bp_resume = False
         self._pc_listeners: list[Callable[[int, int], None]] = []
+        self._ext = bytearray(b"\xff" * 4)   # input pin levels per port (latch AND these is read)
+        if compiled and not compiled_loop_available():
+            raise Mcs51UsageError("compiled=True, but the compiled loop is not built (or INSFIL_PURE is set)")
+        #: the fast loop runs compiled (``_fast.c``) rather than in Python; the results are the same
+        self.compiled = compiled_loop_available() if compiled is None else compiled
         self._build()
         self._install_breakpoints()      # nothing loaded yet: every address faults
         self.reset()
@@ -250,6 +278,13 @@ class Mcs51:
             return pc
 
         self._f_undefined, self._f_outside, self._f_trap = undefined, outside, trap
+        self._fast = None
+        if self.compiled:
+            # the C loop over the same memories, handlers and SFR side effects (see _fast.c)
+            self._fast = _FAST[0](
+                code=code, ram=ram, sfr=sfr, xram=xram, ext=self._ext, watch=self._watch,
+                handlers=self._ops, srd=srd, swr=swr, T=self._T, H=H, sphw=sphw,
+                reti=self._reti, fault=_Fault, top=top, cycles=bytes(ops.CYCLES))
 
     # ------------------------------------------------------------------ loading
     def load(self, segments: Iterable[tuple[int, bytes]]) -> None:
@@ -284,7 +319,8 @@ class Mcs51:
                 continue
             ncy[a] = cycles[op]
             prog[a] = self._f_undefined if op == 0xA5 else handlers[op]
-            if op in _PORT_BIT_OPS and (code[a + 1] & 0xF8) in PORTS:
+            if op in _PORT_BIT_OPS and (code[a + 1] & 0xF8) in PORTS and self._fast is None:
+                # (the compiled loop runs the generic handler's semantics itself)
                 prog[a] = self._port_bit_handler(op, code[a + 1])
         for a in addrs:
             if prog[a] is not self._f_outside and prog[a] is not self._f_undefined:
@@ -454,7 +490,7 @@ class Mcs51:
         self.idle_cycles = 0
         self.wait_skipped_cycles = 0
         self.hw_calls = 0
-        self._ext = [0xFF, 0xFF, 0xFF, 0xFF]
+        self._ext[:] = b"\xff\xff\xff\xff"
         self._sbuf_rx = 0
         self._idle = False
         self._pd = False
@@ -507,11 +543,18 @@ class Mcs51:
         prog, ncy = self._prog, self._ncy
         T, H = self._T, self._H
         listeners = self._pc_listeners
+        fast = self._fast
         while True:
             self._horizon()
             pc, cyc, k = self.pc, self.cycle, 0
             try:
-                if listeners:
+                if fast is not None and not listeners:
+                    try:
+                        pc, cyc, k = fast.run(prog, ncy, pc, cyc, self.on_port_write is not None)
+                    except BaseException:
+                        pc, cyc, k = fast.last()
+                        raise
+                elif listeners:
                     while True:
                         e = cyc + ncy[pc]
                         if e > H[0]:
@@ -522,14 +565,15 @@ class Mcs51:
                         pc = prog[pc](pc)
                         cyc = e
                         k += 1
-                while True:
-                    e = cyc + ncy[pc]
-                    if e > H[0]:
-                        break
-                    T[0] = cyc
-                    pc = prog[pc](pc)
-                    cyc = e
-                    k += 1
+                else:
+                    while True:
+                        e = cyc + ncy[pc]
+                        if e > H[0]:
+                            break
+                        T[0] = cyc
+                        pc = prog[pc](pc)
+                        cyc = e
+                        k += 1
             except _Fault as f:
                 self.pc, self.cycle, self.instructions = pc, cyc, self.instructions + k
                 raise self._fault(f) from None

@@ -10,6 +10,9 @@ seconds of wall clock:
 * ``wait``: ``JNB TI,$``-style waiting on timer 1 with a byte sent every frame, to show the
   effect of wait-loop skipping (simulated machine cycles per wall second).
 
+Each load runs on the compiled fast loop (``_fast.c``, where it is built) and on the
+pure-Python reference, one after the other in this run.
+
 A real 8051 at 11.0592 MHz executes at most 0.92 M instructions per second. The figure per
 CPU second is printed beside the wall-clock one: on a shared machine the two differ.
 """
@@ -24,6 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from emulator.hw.mcs51 import Mcs51  # noqa: E402
+from emulator.hw.mcs51.core import compiled_loop_available  # noqa: E402
 
 BUSY = bytes([
     0x75, 0x81, 0x60,        # MOV SP,#60h
@@ -48,8 +52,8 @@ BUSY = bytes([
 ])
 
 
-def _busy(timer: bool) -> Mcs51:
-    c = Mcs51()
+def _busy(timer: bool, compiled: bool | None = None) -> Mcs51:
+    c = Mcs51(compiled=compiled)
     prog = bytearray(0x100 + len(BUSY))
     prog[0:3] = bytes([0x02, 0x01, 0x00])                         # LJMP 100h
     prog[0x0B:0x0B + 7] = bytes([0xC0, 0xE0, 0x05, 0x32, 0xD0, 0xE0, 0x32])  # PUSH ACC; INC 32h; POP ACC; RETI
@@ -60,8 +64,8 @@ def _busy(timer: bool) -> Mcs51:
     return c
 
 
-def _wait() -> Mcs51:
-    c = Mcs51(on_serial_tx=lambda *a: None)
+def _wait(compiled: bool | None = None) -> Mcs51:
+    c = Mcs51(on_serial_tx=lambda *a: None, compiled=compiled)
     prog = bytearray(0x100)
     prog[0:3] = bytes([0x02, 0x01, 0x00])
     main = bytes([
@@ -95,11 +99,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=3.0)
     args = ap.parse_args(argv)
-    for name, core in (("busy", _busy(False)), ("busy+timer", _busy(True)), ("wait", _wait())):
-        ips, cps, ips_cpu = measure(core, args.seconds)
-        extra = f", interrupts {core.hw_calls}" if core.hw_calls else ""
-        print(f"{name:11s} {ips / 1e6:6.3f} M instructions/s  {cps / 1e6:8.3f} M machine cycles/s"
-              f"  ({ips_cpu / 1e6:.3f} M instructions per CPU second){extra}")
+    loops = [True, False] if compiled_loop_available() else [False]
+    if len(loops) == 1:
+        print("(the compiled loop is not built or INSFIL_PURE is set: the pure-Python loop only)")
+    loads = (("busy", lambda c: _busy(False, c)), ("busy+timer", lambda c: _busy(True, c)), ("wait", _wait))
+    for name, make in loads:
+        for compiled in loops:
+            core = make(compiled)
+            ips, cps, ips_cpu = measure(core, args.seconds)
+            extra = f", interrupts {core.hw_calls}" if core.hw_calls else ""
+            label = f"{name} ({'compiled' if compiled else 'pure'})"
+            print(f"{label:22s} {ips / 1e6:8.3f} M instructions/s  {cps / 1e6:8.3f} M machine cycles/s"
+                  f"  ({ips_cpu / 1e6:.3f} M instructions per CPU second){extra}")
     return 0
 
 

@@ -117,12 +117,16 @@ def _warm_up(env: dict[str, str]) -> None:
         _WARM.append(True)
 
 
-def _insfil_run(scenario: str, overrides: list[str]) -> tuple[float, float]:
-    """(wall s, peak RSS MB) of a whole-process ``insfil run SCENARIO --quiet --no-plots``."""
+def _insfil_run(scenario: str, overrides: list[str], *, pure: bool = False) -> tuple[float, float]:
+    """(wall s, peak RSS MB) of a whole-process ``insfil run SCENARIO --quiet --no-plots``
+    (``pure``: with INSFIL_PURE=1, the pure-Python MCS-51 loop)."""
     import subprocess
     import tempfile
 
     env = _child_env()
+    env.pop("INSFIL_PURE", None)
+    if pure:
+        env["INSFIL_PURE"] = "1"
     _warm_up(env)
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
@@ -158,17 +162,27 @@ def bench_full() -> dict[str, float]:
 def bench_firmware() -> dict[str, float]:
     """stadium_paper (600 s, or INSFIL_BENCH_FIRMWARE_S), EKF on: the inertial firmware as the
     Python model and as the bundled C image on the MCS-51 core, whole processes, one after
-    the other in this run; their real-time factors and the ratio."""
+    the other in this run; their real-time factors and the ratio. The bundled image runs
+    twice: on the compiled MCS-51 loop (the default where it is built) and on the
+    pure-Python one (INSFIL_PURE=1), so the compiled loop's gain is measured in the same run."""
+    from emulator.hw.mcs51.core import compiled_loop_available
+
     duration = float(os.environ.get("INSFIL_BENCH_FIRMWARE_S", "600"))
     common = [f"run.duration_s={duration:g}"]
+    bundled = [*common, "inertial_board.firmware=bundled"]
     wall_model, _ = _insfil_run("stadium_paper", common)
-    wall_core, rss_core = _insfil_run("stadium_paper", [*common, "inertial_board.firmware=bundled"])
+    wall_core, rss_core = _insfil_run("stadium_paper", bundled)
+    wall_pure, _ = _insfil_run("stadium_paper", bundled, pure=True)
     return {
         "firmware_duration_s": duration,
+        "mcs51_loop_compiled": float(compiled_loop_available()),
         "realtime_factor_inertial_model": duration / wall_model,
         "realtime_factor_inertial_bundled": duration / wall_core,
+        "realtime_factor_inertial_bundled_pure": duration / wall_pure,
         "wall_s_inertial_model": wall_model, "wall_s_inertial_bundled": wall_core,
+        "wall_s_inertial_bundled_pure": wall_pure,
         "slowdown_bundled_over_model": wall_core / wall_model,
+        "speedup_compiled_over_pure": wall_pure / wall_core,
         "peak_rss_mb_inertial_bundled": rss_core,
     }
 

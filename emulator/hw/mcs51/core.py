@@ -11,6 +11,12 @@ at or before the horizon ``H`` (the next internal event or the run limit); every
 path, one instruction at a time. ``T[0]`` holds the start cycle of the executing instruction
 for the SFR side effects; a handler's direct/bit writes also pass its cycle count so that an
 SFR write knows the instruction's end.
+
+The fast loop runs compiled where ``_fast.c`` is built (:func:`compiled_loop_available`):
+the C loop executes natively an instruction whose ``prog`` entry is its opcode's generic
+handler, calls every other entry (wait loops, traps, faults) and every SFR reader/writer
+with side effects exactly as the Python loop does, and keeps ``T`` and ``H`` as it keeps
+them. A PC listener (gdb, the VCD trace) runs the Python loop.
 """
 
 from __future__ import annotations

@@ -168,3 +168,18 @@ def mcs51_backend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatc
     else:
         monkeypatch.setattr(core, "_FAST", [None])
     return request.param
+
+
+@pytest.fixture(params=["compiled", "pure"])
+def arm7_backend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Run a test on both ARM7 cycle hooks: the compiled ones (``_hooks.c``) and the Python
+    reference (as ``INSFIL_PURE=1`` selects it). Cores made with ``compiled=None`` take the
+    parametrized one; the compiled case skips, saying why, where the extension is not built."""
+    from emulator.hw.arm7 import core
+
+    if request.param == "compiled":
+        if not core.compiled_hooks_available():
+            pytest.skip("the compiled ARM7 hooks are not built (INSFIL_PURE set, or no C compiler at install)")
+    else:
+        monkeypatch.setattr(core, "_HOOKS", [None])
+    return request.param

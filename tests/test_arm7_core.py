@@ -23,6 +23,9 @@ from emulator.hw.arm7.errors import (
 from emulator.hw.errors import HardwareError
 from tests.arm7_asm import assemble
 
+# every test here on both cycle hooks, compiled and Python (conftest.arm7_backend)
+pytestmark = pytest.mark.usefixtures("arm7_backend")
+
 STOP = 0x50000000
 SRAM = 0x40000000
 

@@ -19,6 +19,9 @@ from emulator.sim.clock import QuartzClock, ideal_clock
 from emulator.sim.kernel import Kernel
 from tests.arm7_asm import assemble
 
+# every test here on both cycle hooks, compiled and Python (conftest.arm7_backend)
+pytestmark = pytest.mark.usefixtures("arm7_backend")
+
 ELF = Path(__file__).resolve().parent / "data" / "arm7" / "soc" / "soc.elf"
 PS = 10**12
 

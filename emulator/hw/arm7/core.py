@@ -41,11 +41,23 @@ Interrupts and the run loop
     T cleared, PC = 0x18 / 0x1C, 2S + 1N cycles. SWI is taken the same way (LR = next
     instruction, vector 0x08). An undefined instruction, a prefetch or data abort, a write
     to flash and a peripheral's refusal end the run with an :class:`Arm7Fault`.
+
+Compiled hooks
+    The block hook and the fix-up hooks also exist in C (``_hooks.c``, built by ``pip
+    install``) and run compiled where they are built: the cycle state (``cycles``,
+    ``instructions``, ``budget``, the pending fall-through) lives in one ctypes block both
+    read, the block costs this module computes are copied into a table the C block hook
+    looks up, and everything but the common case (a block not analysed yet, a partial run, a
+    precise stop) goes to the Python hook. The Python hooks are the reference:
+    ``INSFIL_PURE=1`` selects them, and they run where the module is not built (a one-line
+    notice) and in ``reference`` mode. Both count the same cycles (tests/test_arm7_hooks.py).
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
+import sys
 from collections.abc import Callable
 from typing import Protocol
 
@@ -108,6 +120,74 @@ _uclib = _ucpy.uclib
 _CODE_CB = _ucpy.HOOK_CODE_CFUNC
 
 
+_TABLE_BITS = 16            # slots of the C block hook's cost table (a power of two)
+_TABLE_FILL = 3 << (_TABLE_BITS - 2)   # at most 3/4 full; blocks beyond go to the Python hook
+
+
+class _State(ctypes.Structure):
+    """The cycle state the C hooks and this module share (the layout of ``State`` in _hooks.c)."""
+
+    _fields_ = [
+        ("cycles", ctypes.c_int64), ("instructions", ctypes.c_int64), ("budget", ctypes.c_int64),
+        ("pending_fall", ctypes.c_int64), ("pending_delta", ctypes.c_int64),
+        ("suffix_key", ctypes.c_int64), ("partial", ctypes.c_int64), ("precise_stops", ctypes.c_int64),
+        ("mask", ctypes.c_int64), ("keys", ctypes.c_void_p), ("vals", ctypes.c_void_p),
+        ("uch", ctypes.c_void_p), ("emu_stop", ctypes.c_void_p), ("reg_read", ctypes.c_void_p),
+        ("fallback", ctypes.c_void_p), ("cpsr_id", ctypes.c_int64), ("cond_pass", ctypes.c_uint8 * 256),
+        ("hits", ctypes.c_int64), ("misses", ctypes.c_int64),
+    ]
+
+
+class _PyState:
+    """The same fields as :class:`_State` as plain attributes: the Python hooks' state where
+    no C hook shares it (attribute access several times cheaper than a ctypes field)."""
+
+    __slots__ = ("cycles", "instructions", "budget", "pending_fall", "pending_delta", "suffix_key",
+                 "partial", "precise_stops", "hits", "misses")
+
+    def __init__(self) -> None:
+        for name in self.__slots__:
+            setattr(self, name, 0)
+
+
+class _Fix(ctypes.Structure):
+    """One fix-up hook's data (``Fix`` in _hooks.c)."""
+
+    _fields_ = [("st", ctypes.c_void_p), ("cond", ctypes.c_int64), ("fail", ctypes.c_int64),
+                ("reg", ctypes.c_int64), ("is_signed", ctypes.c_int64)]
+
+
+_HOOKS: list = []   # [(block hook address, fix hook address) or None], decided once a process
+
+
+def compiled_hooks_available() -> bool:
+    """True when the compiled cycle hooks (``_hooks.c``) are built and ``INSFIL_PURE`` is not
+    set. Where they are not built, the first core made says so on stderr in one line and the
+    Python hooks run: the same cycles, slower."""
+    if not _HOOKS:
+        got = None
+        if os.environ.get("INSFIL_PURE", "") in ("", "0"):
+            try:
+                from emulator.hw.arm7 import _hooks
+            except ImportError as e:
+                print(f"insfil: the ARM7 core's compiled cycle hooks are not built ({e}); "
+                      "the Python hooks run (same results, slower)", file=sys.stderr)
+            else:
+                block, fix, size = _hooks.addresses()
+                if size == ctypes.sizeof(_State):
+                    got = (block, fix)
+                else:                     # a stale build of another layout: not used
+                    print(f"insfil: the ARM7 core's compiled cycle hooks are stale (State {size} bytes, "
+                          f"core.py's {ctypes.sizeof(_State)}; pip install . rebuilds them); "
+                          "the Python hooks run (same results, slower)", file=sys.stderr)
+        _HOOKS.append(got)
+    return _HOOKS[0] is not None
+
+
+def _table_slot(key: int) -> int:
+    return (key ^ (key >> 32) ^ (key >> 17)) & ((1 << _TABLE_BITS) - 1)   # as slot_of() in _hooks.c
+
+
 def _no_op_mem_hook(_h: object, _access: int, _address: int, _size: int, _value: int, _ud: object) -> None:
     return None
 
@@ -133,21 +213,40 @@ class Arm7Core:
     """
 
     def __init__(self, *, reference: bool = False, time_of_cycle: Callable[[int], int] | None = None,
-                 precise_stops: bool = False) -> None:
+                 precise_stops: bool = False, compiled: bool | None = None) -> None:
         uc = Uc(UC_ARCH_ARM, UC_MODE_ARM)
         uc.ctl_set_cpu_model(A.UC_CPU_ARM_TI925T)
         self.uc = uc
         self.reference = reference
         self.time_of_cycle = time_of_cycle or (lambda c: 0)
-        #: core clock cycles since reset (the figure every timing derives from)
-        self.cycles = 0
-        #: instructions executed (a failed condition counts: the ARM7TDMI spends 1S on it)
-        self.instructions = 0
-        self.budget = 0
+        if compiled and not compiled_hooks_available():
+            raise Arm7UsageError("compiled=True, but the compiled hooks are not built (or INSFIL_PURE is set)")
+        if compiled and reference:
+            raise Arm7UsageError("the reference mode costs every instruction in Python: compiled=True does not apply")
+        #: the block and fix-up hooks run compiled (``_hooks.c``); the cycles are the same
+        self.compiled = (compiled_hooks_available() and not reference) if compiled is None else compiled
+        st: _State | _PyState
+        self._table_n = 0
+        if self.compiled:
+            st = self._st = _State()
+            self._keys = (ctypes.c_int64 * (1 << _TABLE_BITS))(*([-1] * (1 << _TABLE_BITS)))
+            self._vals = (ctypes.c_int64 * (4 << _TABLE_BITS))()
+            st.mask = (1 << _TABLE_BITS) - 1
+            st.keys = ctypes.addressof(self._keys)
+            st.vals = ctypes.addressof(self._vals)
+            st.cpsr_id = _CPSR
+            for cond in range(16):
+                for flags in range(16):
+                    st.cond_pass[cond * 16 + flags] = 1 if COND_PASS[cond][flags] else 0
+        else:
+            st = self._st = _PyState()
+        st.suffix_key = -1
+        self._suffix_py: dict[int, int] = {}
+        self._suffix_of: dict[int, dict[int, int]] = {}  # block key -> its suffix table (C path)
+        self._fixes: list[_Fix] = []
         self._flash: list[tuple[int, int]] = []  # (start, end) of flash regions
         self._regions: list[tuple[int, int, str]] = []
         self._blocks: dict[int, tuple] = {}  # key -> (cost, count, fallthrough, delta, suffix by address)
-        self._suffix: dict[int, int] = {}  # the running block's suffix table
         self._decoded: dict[int, tuple[InsnCost, bool]] = {}  # address -> (cost, thumb)
         self._fix: dict[int, tuple[int, int, int, bool]] = {}  # address -> (cond, fail delta, Rs reg id, signed)
         self._hooked: set[int] = set()
@@ -159,12 +258,10 @@ class Arm7Core:
         #: failed conditions' corrections, which the static prefix cannot know), as on the
         #: ARM7TDMI. Off by default: it costs a retranslation per slice (3-9x slower runs)
         self.precise_stops = precise_stops
-        self._partial = False
         self._partial_k = 0
         self._partial_count = 0
         self._partial_size = 0
-        self._pending_fall = -1  # fall-through address of the last block, or -1
-        self._pending_delta = 0
+        st.pending_fall = -1  # fall-through address of the last block, or -1
         self._fault: Arm7Fault | None = None
         self._mem_fault: tuple[int, int, int] | None = None
         self._ws_seq = 0
@@ -178,7 +275,17 @@ class Arm7Core:
         self._c_reg_read = _uclib.uc_reg_read
         self._c_emu_stop = _uclib.uc_emu_stop
         self._raw_callbacks: list[object] = []
-        self._raw_hook(UC_HOOK_BLOCK, self._on_block_raw)
+        if self.compiled:
+            assert isinstance(st, _State)
+            st.uch = self._uch
+            st.emu_stop = ctypes.cast(self._c_emu_stop, ctypes.c_void_p).value
+            st.reg_read = ctypes.cast(self._c_reg_read, ctypes.c_void_p).value
+            fallback = _CODE_CB(self._on_block_raw)
+            self._raw_callbacks.append(fallback)
+            st.fallback = ctypes.cast(fallback, ctypes.c_void_p).value
+            self._c_hook(UC_HOOK_BLOCK, _HOOKS[0][0], ctypes.addressof(st))
+        else:
+            self._raw_hook(UC_HOOK_BLOCK, self._on_block_raw)
         uc.hook_add(UC_HOOK_INTR, self._on_intr)
         uc.hook_add(UC_HOOK_MEM_INVALID, self._on_mem_invalid)
         if reference:
@@ -194,6 +301,88 @@ class Arm7Core:
         if status != 0:
             raise UcError(status)
         self._raw_callbacks.append(fptr)
+
+    def _c_hook(self, htype: int, address: int, user_data: int, begin: int = 1, end: int = 0) -> None:
+        """A hook whose callback is a C function of _hooks.c, with ``user_data`` its state."""
+        handle = _ucpy.uc_hook_h()
+        status = _uclib.uc_hook_add(self._uch, ctypes.byref(handle), htype, ctypes.c_void_p(address),
+                                    ctypes.c_void_p(user_data), ctypes.c_uint64(begin), ctypes.c_uint64(end))
+        if status != 0:
+            raise UcError(status)
+
+    # the cycle state, in the block the C hooks share (plain attributes to every caller)
+    @property
+    def cycles(self) -> int:
+        """Core clock cycles since reset (the figure every timing derives from)."""
+        return self._st.cycles
+
+    @cycles.setter
+    def cycles(self, v: int) -> None:
+        self._st.cycles = v
+
+    @property
+    def instructions(self) -> int:
+        """Instructions executed (a failed condition counts: the ARM7TDMI spends 1S on it)."""
+        return self._st.instructions
+
+    @instructions.setter
+    def instructions(self, v: int) -> None:
+        self._st.instructions = v
+
+    @property
+    def budget(self) -> int:
+        return self._st.budget
+
+    @budget.setter
+    def budget(self, v: int) -> None:
+        self._st.budget = v
+
+    @property
+    def precise_stops(self) -> bool:
+        return bool(self._st.precise_stops)
+
+    @precise_stops.setter
+    def precise_stops(self, v: bool) -> None:
+        self._st.precise_stops = 1 if v else 0
+
+    @property
+    def _suffix(self) -> dict[int, int]:
+        k = self._st.suffix_key
+        return self._suffix_py if k < 0 else self._suffix_of[k]
+
+    @_suffix.setter
+    def _suffix(self, v: dict[int, int]) -> None:
+        self._suffix_py = v
+        self._st.suffix_key = -1
+
+    def _table_put(self, key: int, info: tuple) -> None:
+        """A block's cost into the C hook's table (slot_of() in _hooks.c; linear probing)."""
+        if not self.compiled:
+            return
+        self._suffix_of[key] = info[4]
+        keys, i = self._keys, _table_slot(key)
+        while keys[i] != -1 and keys[i] != key:
+            i = (i + 1) & ((1 << _TABLE_BITS) - 1)
+        if keys[i] == -1:
+            if self._table_n >= _TABLE_FILL:
+                return                    # full: this block stays with the Python hook
+            self._table_n += 1
+        v = self._vals
+        v[4 * i], v[4 * i + 1], v[4 * i + 2], v[4 * i + 3] = info[0], info[1], info[2], info[3]
+        keys[i] = key                     # the key last: the entry is whole when it is found
+
+    def _table_reset(self) -> None:
+        """After ``_blocks`` lost entries: the C table made again from what is left."""
+        if not self.compiled:
+            return
+        ctypes.memset(self._keys, 0xFF, ctypes.sizeof(self._keys))   # every key -1
+        self._table_n = 0
+        for key, info in self._blocks.items():
+            self._table_put(key, info)
+
+    def hook_stats(self) -> dict[str, int]:
+        """Blocks the C block hook costed itself, and those it gave to the Python hook."""
+        return {"compiled_blocks": self._st.hits, "python_blocks": self._st.misses}
 
     def _rr(self, reg: int) -> int:
         """Read a 32-bit register through the C library (the fast path)."""
@@ -222,8 +411,11 @@ class Arm7Core:
     def write_memory(self, address: int, data: bytes) -> None:
         """Load bytes into mapped memory (an image's sections; flash included)."""
         self.uc.mem_write(address, bytes(data))
-        for key in [k for k in self._blocks if address <= (k & 0xFFFFFFFF) < address + len(data)]:
+        gone = [k for k in self._blocks if address <= (k & 0xFFFFFFFF) < address + len(data)]
+        for key in gone:
             del self._blocks[key]
+        if gone:
+            self._table_reset()
 
     def read_memory(self, address: int, size: int) -> bytes:
         return bytes(self.uc.mem_read(address, size))
@@ -298,6 +490,7 @@ class Arm7Core:
             self._ws_seq = sequential
             self._ws_nonseq = non_sequential
             self._blocks.clear()
+            self._table_reset()
 
     # ------------------------------------------------------------------ registers
 
@@ -327,7 +520,7 @@ class Arm7Core:
         """The ARM7TDMI's reset: SVC mode, IRQ and FIQ masked, ARM state, PC = 0."""
         self.uc.reg_write(_CPSR, 0xD3)
         self.uc.reg_write(_PC, pc)
-        self._pending_fall = -1
+        self._st.pending_fall = -1
         self._prev_jump = True
 
     def add_block_listener(self, fn: Callable[[int, int], None]) -> Callable[[], None]:
@@ -371,7 +564,8 @@ class Arm7Core:
             if self._partial_k:
                 # Unicorn enforces a count only in blocks translated under it: retranslate
                 # the block for this run and again after it
-                count, self._partial = self._partial_count, True
+                count = self._partial_count
+                self._st.partial = 1
                 lo = pc & ~1
                 uc.ctl_remove_cache(lo, lo + self._partial_size)
             try:
@@ -397,14 +591,16 @@ class Arm7Core:
         self._c_emu_stop(self._uch)
 
     def _on_block_raw(self, _handle: object, address: int, size: int, _ud: object) -> None:
-        # the hot path: one call per executed block (keep it short)
+        # the hot path in pure mode: one call per executed block (keep it short); with the
+        # compiled hooks, the C block hook calls it for every block it does not cost itself
+        st = self._st
         try:
-            if self._pending_fall >= 0:
-                if address == self._pending_fall:
-                    self.cycles += self._pending_delta
-                self._pending_fall = -1
-            cycles = self.cycles
-            if cycles >= self.budget:
+            if st.pending_fall >= 0:
+                if address == st.pending_fall:
+                    st.cycles += st.pending_delta
+                st.pending_fall = -1
+            cycles = st.cycles
+            if cycles >= st.budget:
                 self._c_emu_stop(self._uch)
                 return
             info = self._blocks.get((size << 32) | address)
@@ -417,22 +613,22 @@ class Arm7Core:
                     self._restart = True
                     return
             cost = info[0]
-            if self._partial:  # a count-limited run of the block's first instructions
-                self._partial = False
+            if st.partial:  # a count-limited run of the block's first instructions
+                st.partial = 0
                 k, self._partial_k = self._partial_k, 0
                 ends, addrs, before = info[5], info[6], info[8]
                 done = ends[k - 1]
-                self.cycles = cycles + done
-                self.instructions += k
+                st.cycles = cycles + done
+                st.instructions += k
                 self._suffix = {a: done - c - 1 for a, c in before.items()}
                 if k < len(addrs):
-                    self._pending_fall = addrs[k]  # the rest of the block follows sequentially
-                    self._pending_delta = info[9]
+                    st.pending_fall = addrs[k]  # the rest of the block follows sequentially
+                    st.pending_delta = info[9]
                 return
-            if cycles + cost > self.budget and self.precise_stops and info[1] > 1:
+            if cycles + cost > st.budget and st.precise_stops and info[1] > 1:
                 # the block would cross the budget: run only the instructions that reach it
                 ends, stops = info[5], info[7]
-                need = self.budget - cycles
+                need = st.budget - cycles
                 k = 1
                 while ends[k - 1] < need or not stops[k - 1]:
                     k += 1
@@ -444,11 +640,11 @@ class Arm7Core:
                     self._restart = True
                     return
             count, fall, delta, self._suffix = info[1], info[2], info[3], info[4]
-            self.cycles = cycles + cost
-            self.instructions += count
+            st.cycles = cycles + cost
+            st.instructions += count
             if fall >= 0:
-                self._pending_fall = fall
-                self._pending_delta = delta
+                st.pending_fall = fall
+                st.pending_delta = delta
         except BaseException as exc:  # noqa: BLE001 - a ctypes callback must not raise: stop, re-raise after
             if self._fault is None:
                 self._fault = exc  # type: ignore[assignment]
@@ -518,7 +714,12 @@ class Arm7Core:
             if needs_fix and a not in self._hooked:
                 reg = _REG[insn.mul_rs] if insn.mul_rs >= 0 else -1
                 self._fix[a] = (insn.cond, fail, reg, insn.mul_signed)
-                self._raw_hook(UC_HOOK_CODE, self._on_fix, begin=a, end=a)
+                if self.compiled:
+                    fix = _Fix(ctypes.addressof(self._st), insn.cond, fail, reg, 1 if insn.mul_signed else 0)
+                    self._fixes.append(fix)
+                    self._c_hook(UC_HOOK_CODE, _HOOKS[0][1], ctypes.addressof(fix), begin=a, end=a)
+                else:
+                    self._raw_hook(UC_HOOK_CODE, self._on_fix, begin=a, end=a)
                 self._hooked.add(a)
                 added = True
             a += insn.size
@@ -536,15 +737,16 @@ class Arm7Core:
         suffix = {a: cost - c - 1 for a, c in before.items()}
         info = (cost, count, fall, delta, suffix, ends, addrs, stops, before, ws_s - ws_n)
         self._blocks[(size << 32) | address] = info
+        self._table_put((size << 32) | address, info)
         return info
 
     def _on_fix(self, _handle: object, address: int, size: int, _ud: object) -> None:
         cond, fail, reg, signed = self._fix[address]
         if cond != AL and not COND_PASS[cond][self._rr(_CPSR) >> 28]:
-            self.cycles += fail
+            self._st.cycles += fail
             return
         if reg >= 0:
-            self.cycles += multiplier_m(self._rr(reg), signed)
+            self._st.cycles += multiplier_m(self._rr(reg), signed)
 
     def _on_insn_reference(self, uc: Uc, address: int, size: int, _ud: object) -> None:
         """Reference mode: one instruction's exact cost, from scratch."""
@@ -589,7 +791,7 @@ class Arm7Core:
         uc.reg_write(A.UC_ARM_REG_SPSR, cpsr)
         uc.reg_write(A.UC_ARM_REG_LR, (pc + 4) & 0xFFFFFFFF)
         uc.reg_write(_PC, vector)
-        self._pending_fall = -1
+        self._st.pending_fall = -1
         self._prev_jump = True
         cost = 3
         self.cycles += cost

@@ -4,7 +4,8 @@ Run: ``python benchmarks/bench_arm7.py [--duration S] [--scenario NAME]``. Print
 
 * the core alone on a loop of mixed ARM instructions (data processing, a multiply, a
   conditional, a load and a store per iteration), from flash with the MAM's wait states:
-  instructions and cycles per wall second, block path and per-instruction reference path;
+  instructions and cycles per wall second: the block path with the compiled hooks and with
+  the Python ones (in this run), and the per-instruction reference path;
 * the navigation firmware (firmware/images/nav.elf) on the core in ``--scenario``
   (stadium_paper) for ``--duration`` simulated seconds, and the same scenario with the
   Python model, measured in the same process: each real-time factor and their ratio,
@@ -24,7 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from emulator.bench import Bench  # noqa: E402
-from emulator.hw.arm7.core import Arm7Core  # noqa: E402
+from emulator.hw.arm7.core import Arm7Core, compiled_hooks_available  # noqa: E402
 from emulator.config.scenario import load_scenario  # noqa: E402
 
 # a hand-encoded loop (ARM): r0 counts down from r1; each iteration adds, multiplies,
@@ -46,12 +47,12 @@ LOOP = [
 ]
 
 
-def core_speed(reference: bool, repeats: int) -> tuple[float, float]:
+def core_speed(reference: bool, repeats: int, compiled: bool | None = None) -> tuple[float, float]:
     """(instructions, cycles) per wall second on LOOP."""
     total_i = total_c = 0
     wall = 0.0
     for _ in range(repeats):
-        core = Arm7Core(reference=reference)
+        core = Arm7Core(reference=reference, compiled=compiled)
         core.map_flash(0, 0x80000, b"".join(struct.pack("<I", w) for w in LOOP))
         core.map_ram(0x40000000, 0x8000)
         core.set_flash_wait(0, 2)  # MAMCR 2, MAMTIM 3
@@ -80,9 +81,11 @@ def main() -> None:
     ap.add_argument("--scenario", default="stadium_paper")
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
-    for ref in (False, True):
-        ips, cps = core_speed(ref, args.repeat)
-        label = "reference (per instruction)" if ref else "blocks (default)"
+    modes = [(False, True), (False, False)] if compiled_hooks_available() else [(False, False)]
+    for ref, compiled in [*modes, (True, False)]:
+        ips, cps = core_speed(ref, args.repeat, compiled)
+        label = ("reference (per instruction)" if ref else
+                 "blocks, compiled hooks" if compiled else "blocks, Python hooks")
         print(f"core alone, {label:28s}: {ips / 1e6:7.3f} M instructions/s  {cps / 1e6:7.3f} M cycles/s")
     wall_m, _ = scenario_run(args.scenario, "model", args.duration)
     wall_b, bench = scenario_run(args.scenario, "bundled", args.duration)

@@ -157,3 +157,16 @@ def test_bundled_runs_are_byte_identical_compiled_and_pure(name, tmp_path):
                            if p.is_file() and p.name != "run_info.json")
     for f in files:
         assert (tmp_path / "c" / f).read_bytes() == (tmp_path / "p" / f).read_bytes(), f
+
+
+def test_an_extension_that_is_not_built_is_a_notice_not_an_error(monkeypatch):
+    from emulator.hw import native
+
+    monkeypatch.setattr(native, "_NOTICES", {})
+    monkeypatch.delenv("INSFIL_PURE", raising=False)
+    assert native.load_extension("emulator.hw.no_such_ext", "the test's extension") is None
+    (line,) = native.notices()
+    assert line.startswith("the test's extension is not built (") and "the Python code ran instead" in line
+    monkeypatch.setenv("INSFIL_PURE", "1")
+    monkeypatch.setattr(native, "_NOTICES", {})
+    assert native.load_extension("emulator.hw.mcs51._fast", "x") is None and native.notices() == []

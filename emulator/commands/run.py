@@ -52,6 +52,10 @@ def main(args: argparse.Namespace) -> int:
     if result.plots_skipped:
         print(f"insfil: {result.plots_skipped}", file=sys.stderr)
     if not args.quiet:
+        from emulator.hw.native import notices
+
+        for line in notices():   # a compiled core part that could not be loaded
+            print(f"insfil: {line}", file=sys.stderr)
         s = result.summary
         print(f"{out}: {s['status']}, {s['duration_s']:g} s simulated in {result.wall_s:.2f} s "
               f"({s['duration_s'] / max(result.wall_s, 1e-9):.0f}x), {sync_words(s['sync'])}")

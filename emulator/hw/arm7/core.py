@@ -50,14 +50,12 @@ Compiled hooks
     looks up, and everything but the common case (a block not analysed yet, a partial run, a
     precise stop) goes to the Python hook. The Python hooks are the reference:
     ``INSFIL_PURE=1`` selects them, and they run where the module is not built (a one-line
-    notice) and in ``reference`` mode. Both count the same cycles (tests/test_arm7_hooks.py).
+    notice from ``insfil run``) and in ``reference`` mode. Both count the same cycles (tests/test_arm7_hooks.py).
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
-import sys
 from collections.abc import Callable
 from typing import Protocol
 
@@ -101,6 +99,7 @@ from emulator.hw.arm7.errors import (
     UndefinedInstructionFault,
 )
 from emulator.hw.arm7.isa import AL, COND_PASS, InsnCost, decode_arm, decode_thumb, disassemble, multiplier_m
+from emulator.hw.native import load_extension, note_unusable
 
 __all__ = ["Arm7Core", "MmioDevice", "MmioRefused", "MODE_NAMES", "IRQ", "FIQ"]
 
@@ -162,24 +161,19 @@ _HOOKS: list = []   # [(block hook address, fix hook address) or None], decided 
 
 def compiled_hooks_available() -> bool:
     """True when the compiled cycle hooks (``_hooks.c``) are built and ``INSFIL_PURE`` is not
-    set. Where they are not built, the first core made says so on stderr in one line and the
-    Python hooks run: the same cycles, slower."""
+    set. Where they are not built the Python hooks run (the same cycles, slower) and
+    :func:`emulator.hw.native.notices` has a line saying so."""
     if not _HOOKS:
         got = None
-        if os.environ.get("INSFIL_PURE", "") in ("", "0"):
-            try:
-                from emulator.hw.arm7 import _hooks
-            except ImportError as e:
-                print(f"insfil: the ARM7 core's compiled cycle hooks are not built ({e}); "
-                      "the Python hooks run (same results, slower)", file=sys.stderr)
-            else:
-                block, fix, size = _hooks.addresses()
-                if size == ctypes.sizeof(_State):
-                    got = (block, fix)
-                else:                     # a stale build of another layout: not used
-                    print(f"insfil: the ARM7 core's compiled cycle hooks are stale (State {size} bytes, "
-                          f"core.py's {ctypes.sizeof(_State)}; pip install . rebuilds them); "
-                          "the Python hooks run (same results, slower)", file=sys.stderr)
+        mod = load_extension("emulator.hw.arm7._hooks", "the ARM7 core's compiled cycle hooks")
+        if mod is not None:
+            block, fix, size = mod.addresses()
+            if size == ctypes.sizeof(_State):
+                got = (block, fix)
+            else:                         # a stale build of another layout: not used
+                note_unusable("emulator.hw.arm7._hooks",
+                              f"the ARM7 core's compiled cycle hooks are stale (State {size} bytes, core.py's "
+                              f"{ctypes.sizeof(_State)}; pip install . rebuilds them); the Python hooks ran instead")
         _HOOKS.append(got)
     return _HOOKS[0] is not None
 

@@ -3,7 +3,7 @@
 The core is Python; its fast loop (the instructions between two events) also exists
 compiled, in ``_fast.c`` (built by ``pip install``), and runs compiled where it is built.
 The Python loop is the reference: ``INSFIL_PURE=1`` selects it, and it runs where the
-extension is not built (the first core made says so on stderr, in one line). Both give the
+extension is not built (``insfil run`` then says so in one line). Both give the
 same instructions, cycles, memories, callbacks and faults; tests/test_mcs51_fast.py checks it
 on arbitrary programs and on whole runs. ``Mcs51(compiled=False)`` takes the Python loop
 for one core; :attr:`Mcs51.compiled` tells which one a core runs.

@@ -22,12 +22,11 @@ them. A PC listener (gdb, the VCD trace) runs the Python loop.
 from __future__ import annotations
 
 import heapq
-import os
-import sys
 from dataclasses import dataclass
 from typing import Callable, Iterable
 
 from emulator.hw.mcs51 import ops
+from emulator.hw.native import load_extension
 from emulator.hw.mcs51.errors import Mcs51Error, Mcs51Fault, Mcs51UsageError
 
 __all__ = ["Mcs51", "RunResult", "SOURCES", "VECTORS"]
@@ -54,18 +53,12 @@ _FAST: list = []     # [the compiled loop's class or None], decided once a proce
 def compiled_loop_available() -> bool:
     """True when the compiled fast loop (``_fast.c``) is built and ``INSFIL_PURE`` is not set.
 
-    Where it is not built, the first core made says so on stderr in one line and the
-    pure-Python loop runs: the same instructions, cycles and results, slower.
+    Where it is not built the pure-Python loop runs (the same instructions, cycles and
+    results, slower) and :func:`emulator.hw.native.notices` has a line saying so.
     """
     if not _FAST:
-        cls = None
-        if os.environ.get("INSFIL_PURE", "") in ("", "0"):
-            try:
-                from emulator.hw.mcs51._fast import FastLoop as cls  # type: ignore[no-redef]
-            except ImportError as e:
-                print(f"insfil: the MCS-51 core's compiled loop is not built ({e}); "
-                      "the pure-Python core runs (same results, slower)", file=sys.stderr)
-        _FAST.append(cls)
+        mod = load_extension("emulator.hw.mcs51._fast", "the MCS-51 core's compiled loop")
+        _FAST.append(None if mod is None else mod.FastLoop)
     return _FAST[0] is not None
 
 

@@ -55,10 +55,9 @@ def notices() -> list[str]:
 
 
 def _from_installed_copy(name: str) -> ModuleType | None:
-    try:
-        files = importlib.metadata.distribution("insfil").files or ()
-    except importlib.metadata.PackageNotFoundError:
-        return None
+    # every distribution named insfil on the path: a checkout's own insfil.egg-info (left by
+    # pip in the source tree, first on the path when run from there) lists no built file
+    files = [f for d in importlib.metadata.distributions(name="insfil") for f in (d.files or ())]
     stem = name.replace(".", "/")
     suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
     for f in files:

@@ -154,32 +154,35 @@ def _prefetch_marked_runs(request: pytest.FixtureRequest, bundled_run: BundledRu
             bundled_run.prefetch(mark.args[0], mark.args[1:], mark.kwargs.get("seed"))
 
 
+def _backend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch, module, available: str,
+             table: str, what: str) -> str:
+    """The parametrized build for a test: "compiled" (skipped, saying why, where the
+    extension is not built) or "pure" (the module's decision table set to "not built")."""
+    if request.param == "compiled":
+        if not getattr(module, available)():
+            pytest.skip(f"{what} not built (INSFIL_PURE set, or no C compiler at install)")
+    else:
+        monkeypatch.setattr(module, table, [None])
+    return request.param
+
+
 @pytest.fixture(params=["compiled", "pure"])
 def mcs51_backend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Run a test on both MCS-51 fast loops: the compiled one (``_fast.c``) and the
     pure-Python reference (as ``INSFIL_PURE=1`` selects it). Cores made with ``compiled=None``
-    in the test take the parametrized one; the compiled case skips, saying why, where the
-    extension is not built."""
+    in the test take the parametrized one."""
     from emulator.hw.mcs51 import core
 
-    if request.param == "compiled":
-        if not core.compiled_loop_available():
-            pytest.skip("the compiled MCS-51 loop is not built (INSFIL_PURE set, or no C compiler at install)")
-    else:
-        monkeypatch.setattr(core, "_FAST", [None])
-    return request.param
+    return _backend(request, monkeypatch, core, "compiled_loop_available", "_FAST",
+                    "the compiled MCS-51 loop is")
 
 
 @pytest.fixture(params=["compiled", "pure"])
 def arm7_backend(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Run a test on both ARM7 cycle hooks: the compiled ones (``_hooks.c``) and the Python
     reference (as ``INSFIL_PURE=1`` selects it). Cores made with ``compiled=None`` take the
-    parametrized one; the compiled case skips, saying why, where the extension is not built."""
+    parametrized one."""
     from emulator.hw.arm7 import core
 
-    if request.param == "compiled":
-        if not core.compiled_hooks_available():
-            pytest.skip("the compiled ARM7 hooks are not built (INSFIL_PURE set, or no C compiler at install)")
-    else:
-        monkeypatch.setattr(core, "_HOOKS", [None])
-    return request.param
+    return _backend(request, monkeypatch, core, "compiled_hooks_available", "_HOOKS",
+                    "the compiled ARM7 hooks are")

@@ -12,9 +12,6 @@ bundled navigation firmware, summary.json and every series byte for byte, agains
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -23,8 +20,8 @@ from hypothesis import strategies as st
 from emulator.hw.arm7 import core as core_mod
 from emulator.hw.arm7.core import Arm7Core
 from emulator.hw.arm7.errors import Arm7Fault
+from run_support import assert_compiled_and_pure_runs_agree
 
-ROOT = Path(__file__).resolve().parent.parent
 needs_hooks = pytest.mark.skipif(not core_mod.compiled_hooks_available(),
                                  reason="the compiled ARM7 hooks are not built (INSFIL_PURE set, or no C compiler)")
 
@@ -143,19 +140,6 @@ def test_compiled_true_without_the_extension_is_a_clear_error(monkeypatch):
     assert Arm7Core().compiled is False
 
 
-def _run(name: str, out: Path, pure: bool, firmware: list[str], seconds: float) -> None:
-    env = dict(os.environ)
-    env.pop("INSFIL_PURE", None)
-    if pure:
-        env["INSFIL_PURE"] = "1"
-    argv = [sys.executable, "-m", "emulator.cli", "run", name, "--set", f"run.duration_s={seconds:g}",
-            "--out", str(out), "--quiet", "--no-plots"]
-    for f in firmware:
-        argv += ["--firmware", f]
-    r = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-
-
 @needs_hooks
 @pytest.mark.parametrize("name,firmware,seconds", [
     ("stadium_paper", ["nav=bundled"], 8),
@@ -164,12 +148,4 @@ def _run(name: str, out: Path, pure: bool, firmware: list[str], seconds: float) 
     ("stadium_paper", ["inertial=bundled", "nav=bundled"], 4),
 ])
 def test_bundled_nav_runs_are_byte_identical_compiled_and_pure(name, firmware, seconds, tmp_path):
-    _run(name, tmp_path / "c", False, firmware, seconds)
-    _run(name, tmp_path / "p", True, firmware, seconds)
-    files = sorted(p.relative_to(tmp_path / "c") for p in (tmp_path / "c").rglob("*")
-                   if p.is_file() and p.name != "run_info.json")
-    assert Path("summary.json") in files
-    assert files == sorted(p.relative_to(tmp_path / "p") for p in (tmp_path / "p").rglob("*")
-                           if p.is_file() and p.name != "run_info.json")
-    for f in files:
-        assert (tmp_path / "c" / f).read_bytes() == (tmp_path / "p" / f).read_bytes(), f
+    assert_compiled_and_pure_runs_agree(tmp_path, name, seconds, firmware)

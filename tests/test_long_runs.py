@@ -11,14 +11,7 @@ import emulator.bench as bench_module
 from emulator.bench import Bench
 from emulator.run import execute, run_scenario
 from emulator.config.scenario import load_scenario
-
-
-def _files(out: Path) -> dict[str, bytes]:
-    return {
-        p.relative_to(out).as_posix(): p.read_bytes()
-        for p in sorted(out.rglob("*"))
-        if p.is_file() and p.name != "run_info.json"
-    }
+from run_support import output_files
 
 
 def _run_to(scenario: str, overrides: list[str], out: Path, history: tuple[int, int]) -> None:
@@ -53,7 +46,7 @@ def test_crystals_forgetting_old_segments_change_nothing_in_a_run(tmp_path, monk
         monkeypatch.setattr(bench_module, "CLOCK_FORGET_EVERY_S", 2)
         execute(load_scenario(scenario, overrides), tmp_path / "forgetful", plots=False, setup=held.append)
         kept.result()
-    assert _files(tmp_path / "forgetful") == _files(tmp_path / "kept")
+    assert output_files(tmp_path / "forgetful") == output_files(tmp_path / "kept")
     (bench,) = held
     used = [x for x in bench.crystals if x.generated_until_ps > 0]  # the host PC's sent nothing
     assert {x.name for x in used} >= {"nav", "inertial", "adc", "gps-uart"}

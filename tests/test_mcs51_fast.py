@@ -12,11 +12,7 @@ against ``INSFIL_PURE=1`` in a child process.
 
 from __future__ import annotations
 
-import importlib
 import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -24,8 +20,8 @@ from hypothesis import strategies as st
 
 from emulator.hw.mcs51 import Mcs51, Mcs51Fault, ops
 from emulator.hw.mcs51 import core as core_mod
+from run_support import assert_compiled_and_pure_runs_agree
 
-ROOT = Path(__file__).resolve().parent.parent
 needs_fast = pytest.mark.skipif(not core_mod.compiled_loop_available(),
                                 reason="the compiled MCS-51 loop is not built (INSFIL_PURE set, or no C compiler)")
 
@@ -119,7 +115,7 @@ def test_ci_builds_the_compiled_loop():
     """In CI (.ci/run installs gcc and the Python headers) the extension must be built, so
     that the comparisons here run there rather than skip."""
     if os.environ.get("CI") and os.environ.get("INSFIL_PURE", "") in ("", "0"):
-        importlib.import_module("emulator.hw.mcs51._fast")   # an ImportError fails the test
+        assert core_mod.compiled_loop_available()
 
 
 def test_compiled_true_without_the_extension_is_a_clear_error(monkeypatch):
@@ -133,30 +129,10 @@ def test_compiled_true_without_the_extension_is_a_clear_error(monkeypatch):
 SCENARIOS = ["stadium_paper", "sync_drift", "link_noise", "urban_tunnel", "cold_start"]
 
 
-def _run(name: str, out: Path, pure: bool) -> None:
-    env = dict(os.environ)
-    env.pop("INSFIL_PURE", None)
-    if pure:
-        env["INSFIL_PURE"] = "1"
-    r = subprocess.run(
-        [sys.executable, "-m", "emulator.cli", "run", name, "--set", "run.duration_s=8",
-         "--firmware", "inertial=bundled", "--out", str(out), "--quiet", "--no-plots"],
-        cwd=ROOT, env=env, capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-
-
 @needs_fast
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_bundled_runs_are_byte_identical_compiled_and_pure(name, tmp_path):
-    _run(name, tmp_path / "c", pure=False)
-    _run(name, tmp_path / "p", pure=True)
-    files = sorted(p.relative_to(tmp_path / "c") for p in (tmp_path / "c").rglob("*")
-                   if p.is_file() and p.name != "run_info.json")
-    assert Path("summary.json") in files
-    assert files == sorted(p.relative_to(tmp_path / "p") for p in (tmp_path / "p").rglob("*")
-                           if p.is_file() and p.name != "run_info.json")
-    for f in files:
-        assert (tmp_path / "c" / f).read_bytes() == (tmp_path / "p" / f).read_bytes(), f
+    assert_compiled_and_pure_runs_agree(tmp_path, name, 8, ["inertial=bundled"])
 
 
 def test_an_extension_that_is_not_built_is_a_notice_not_an_error(monkeypatch):

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from operator import attrgetter
 from typing import Protocol
 
 from unicorn import (
@@ -176,6 +177,15 @@ def compiled_hooks_available() -> bool:
                               f"{ctypes.sizeof(_State)}; pip install . rebuilds them); the Python hooks ran instead")
         _HOOKS.append(got)
     return _HOOKS[0] is not None
+
+
+def _state_field(name: str, doc: str) -> property:
+    """An Arm7Core attribute kept in its shared cycle state ``_st`` (see :class:`_State`)."""
+
+    def put(self: "Arm7Core", v: int) -> None:
+        setattr(self._st, name, v)
+
+    return property(attrgetter("_st." + name), put, doc=doc)   # (attrgetter: the read path in C)
 
 
 def _table_slot(key: int) -> int:
@@ -305,31 +315,10 @@ class Arm7Core:
             raise UcError(status)
 
     # the cycle state, in the block the C hooks share (plain attributes to every caller)
-    @property
-    def cycles(self) -> int:
-        """Core clock cycles since reset (the figure every timing derives from)."""
-        return self._st.cycles
-
-    @cycles.setter
-    def cycles(self, v: int) -> None:
-        self._st.cycles = v
-
-    @property
-    def instructions(self) -> int:
-        """Instructions executed (a failed condition counts: the ARM7TDMI spends 1S on it)."""
-        return self._st.instructions
-
-    @instructions.setter
-    def instructions(self, v: int) -> None:
-        self._st.instructions = v
-
-    @property
-    def budget(self) -> int:
-        return self._st.budget
-
-    @budget.setter
-    def budget(self, v: int) -> None:
-        self._st.budget = v
+    cycles = _state_field("cycles", "Core clock cycles since reset (the figure every timing derives from).")
+    instructions = _state_field(
+        "instructions", "Instructions executed (a failed condition counts: the ARM7TDMI spends 1S on it).")
+    budget = _state_field("budget", "The cycle count at which run() stops (checked at block starts).")
 
     @property
     def precise_stops(self) -> bool:

@@ -381,7 +381,8 @@ def jerk_limited_transition(
     if Δv >= a²/j the profile is a trapezoid in acceleration (ramp for a/j s, hold a for
     Δv/a - a/j s, ramp down for a/j s); otherwise a triangle peaking at sqrt(Δv·j) after
     sqrt(Δv/j) s. The acceleration profile is symmetric, so the distance covered is
-    exactly (v0 + v1)/2 times the total duration. Empty when v0 == v1.
+    exactly (v0 + v1)/2 times the total duration. Empty when v0 == v1 (or differs from it by so
+    little that the ramp's duration underflows to 0).
     """
     dv = v1_mps - v0_mps
     if dv == 0.0:
@@ -394,6 +395,8 @@ def jerk_limited_transition(
     else:
         t_jerk = math.sqrt(mag / max_jerk_mps3)
         t_hold = 0.0
+    if t_jerk <= 0.0:  # a difference so small (subnormal) that its ramp underflows to no time
+        return []
     pieces = [(t_jerk, sign * max_jerk_mps3)]
     if t_hold > 0.0:
         pieces.append((t_hold, 0.0))
